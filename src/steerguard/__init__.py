@@ -1,0 +1,33 @@
+"""steerguard: torque-based steering assistance for collision avoidance during lane changes.
+
+Implements Ercan et al., AVEC'16 (see SPEC.md for the equations) with a real-time NMPC,
+a closed-loop simulator, scenario sweeps and integrations.
+"""
+
+from .params import (
+    IDMParams,
+    MPCParams,
+    RoadParams,
+    SafetyParams,
+    SteeringParams,
+    VehicleParams,
+)
+from .state import NX, STATE_FIELDS, Command, Observation, StepInfo, TargetObservation, X
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "IDMParams",
+    "MPCParams",
+    "RoadParams",
+    "SafetyParams",
+    "SteeringParams",
+    "VehicleParams",
+    "NX",
+    "STATE_FIELDS",
+    "Command",
+    "Observation",
+    "StepInfo",
+    "TargetObservation",
+    "X",
+]

@@ -1,0 +1,1 @@
+"""steerguard.control"""

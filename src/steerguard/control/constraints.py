@@ -1,0 +1,146 @@
+"""Safety box (9), TV prediction by the IDM, and the lateral bounds (10) over the horizon,
+generalised to any number of TVs and to both neighbouring lanes (SPEC sections 5 and 9).
+
+The bounds are computed before a solve and stay fixed during it: the EV's s is predicted at
+constant speed, each TV by the IDM (SPEC section 9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..models.idm import idm_accel, preceding
+from ..params import IDMParams, RoadParams, SafetyParams, VehicleParams
+from ..road import has_lane, lane_of
+from ..state import TargetObservation
+
+__all__ = ["Bounds", "box_extent", "predict_targets", "lateral_bounds"]
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Lateral bounds per prediction index 0..N (index 0 is the measured state, not
+    constrained) and the predictions they were built from."""
+
+    ey_min: np.ndarray
+    """Lower bound on e_y [m], shape (N+1,)."""
+    ey_max: np.ndarray
+    """Upper bound on e_y [m], shape (N+1,)."""
+    s_ev: np.ndarray
+    """Predicted EV arc length [m], shape (N+1,)."""
+    s_tv: np.ndarray
+    """Predicted TV arc lengths [m], shape (n_tv, N+1)."""
+    v_tv: np.ndarray
+    """Predicted TV speeds [m/s], shape (n_tv, N+1)."""
+    home_lane: int
+    """The EV's lane at the solve, relative to its starting lane [-]."""
+
+
+def box_extent(v_tv, v_ev, sp: SafetyParams):
+    """Rear and front extent of a TV's safety box [m] (9a), (9b); dv_t = v_t - v_e."""
+    dv = np.asarray(v_tv, dtype=float) - np.asarray(v_ev, dtype=float)
+    d_front = sp.d0 + sp.t_gap * np.maximum(0.0, dv)  # (9a)
+    d_rear = sp.d0 - sp.t_gap * np.minimum(0.0, dv)  # (9b)
+    return d_rear, d_front
+
+
+def predict_targets(
+    targets: tuple[TargetObservation, ...],
+    N: int,
+    Ts: float,
+    idm: IDMParams,
+    length: float,
+    ev_s: float | None = None,
+    ev_v: float | None = None,
+    ev_lane: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Predict TVs over N steps of Ts [s] by the IDM with forward Euler.
+
+    Each TV keeps its current speed as desired speed (the controller cannot know the
+    driver's wish) and follows the TV ahead of it in its lane. When ``ev_s``/``ev_v``/
+    ``ev_lane`` are given, the EV (moving at constant speed) is a preceding vehicle too:
+    the paper's variant, off by default (SPEC section 9).
+
+    Returns
+    -------
+    s [m] and v [m/s] of shape (n_tv, N+1).
+    """
+    n = len(targets)
+    s = np.zeros((n, N + 1))
+    v = np.zeros((n, N + 1))
+    if n == 0:
+        return s, v
+    s[:, 0] = [t.s for t in targets]
+    v[:, 0] = [max(t.v, 0.0) for t in targets]
+    v_des = np.maximum(v[:, 0], 0.1)
+    lanes = np.array([t.lane for t in targets])
+    with_ev = ev_s is not None and ev_v is not None and ev_lane is not None
+    for i in range(N):
+        gap = np.full(n, np.inf)
+        vl = v[:, i].copy()
+        for lane in np.unique(lanes):
+            idx = np.flatnonzero(lanes == lane)
+            pos = s[idx, i]
+            spd = v[idx, i]
+            if with_ev and lane == ev_lane:
+                pos = np.append(pos, ev_s + i * Ts * ev_v)
+                spd = np.append(spd, ev_v)
+            lead, g = preceding(pos, length)
+            for k, j in enumerate(idx):
+                if lead[k] >= 0:
+                    gap[j] = g[k]
+                    vl[j] = spd[lead[k]]
+        a = idm_accel(v[:, i], v_des, gap, vl, idm)
+        s[:, i + 1] = s[:, i] + Ts * v[:, i]
+        v[:, i + 1] = np.maximum(v[:, i] + Ts * a, 0.0)
+    return s, v
+
+
+def lateral_bounds(
+    ey0: float,
+    s0: float,
+    vx0: float,
+    targets: tuple[TargetObservation, ...],
+    N: int,
+    Ts: float,
+    road: RoadParams,
+    vehicle: VehicleParams,
+    safety: SafetyParams,
+    idm: IDMParams,
+) -> Bounds:
+    """Bounds on the EV's e_y at prediction indices 0..N (10), generalised.
+
+    The EV may always use its home lane (the lane its CoG is in at the solve, which is the
+    paper's ego lane until a lane change is done), and a neighbouring lane where that lane
+    exists and no safety box of a TV in it covers the EV's predicted s. With home lane 0
+    and one lane to the left this is eq. (10) less ``safety.margin``.
+    """
+    w, wc, mg = road.lane_width, vehicle.width, safety.margin
+    home = lane_of(road, ey0)
+    s_ev = s0 + Ts * vx0 * np.arange(N + 1)  # constant speed (SPEC section 9)
+    home_lane_ev = home if safety.tv_yields_to_ev else None
+    s_tv, v_tv = predict_targets(
+        targets, N, Ts, idm, vehicle.length,
+        ev_s=s0 if safety.tv_yields_to_ev else None,
+        ev_v=vx0 if safety.tv_yields_to_ev else None,
+        ev_lane=home_lane_ev,
+    )
+    lanes = np.array([t.lane for t in targets], dtype=int)
+    d_rear, d_front = box_extent(v_tv, vx0, safety)
+    covered = (s_ev >= s_tv - d_rear) & (s_ev <= s_tv + d_front)  # s_e,i in S_t,i
+
+    def usable(lane: int) -> np.ndarray:
+        if not has_lane(road, lane):
+            return np.zeros(N + 1, dtype=bool)
+        if lanes.size == 0:
+            return np.ones(N + 1, dtype=bool)
+        return ~np.any(covered[lanes == lane], axis=0)
+
+    centre = home * w
+    narrow = 0.5 * (w - wc) - mg  # (10a), (10b) first case, less the margin
+    wide = 1.5 * w - 0.5 * wc - mg  # (10b) second case, less the margin
+    ey_max = centre + np.where(usable(home + 1), wide, narrow)
+    ey_min = centre - np.where(usable(home - 1), wide, narrow)
+    return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home)

@@ -1,0 +1,138 @@
+"""The one named layout of the augmented state vector, and the records the controller
+exchanges with the world: :class:`Observation` in, :class:`Command` out.
+
+Used by the models, the OCP, the logs and the plots alike (STYLE habit 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+__all__ = [
+    "X",
+    "STATE_FIELDS",
+    "NX",
+    "StateField",
+    "TargetObservation",
+    "Observation",
+    "StepInfo",
+    "Command",
+]
+
+
+class X(IntEnum):
+    """Index of each component of the augmented state zeta (SPEC section 3)."""
+
+    VX = 0
+    VY = 1
+    R = 2
+    EPSI = 3
+    EY = 4
+    S = 5
+    THETA = 6
+    THETA_DOT = 7
+
+
+@dataclass(frozen=True)
+class StateField:
+    """Name, unit and plot label of one state component."""
+
+    index: int
+    name: str
+    unit: str
+    label: str
+
+
+STATE_FIELDS: tuple[StateField, ...] = (
+    StateField(X.VX, "vx", "m/s", "longitudinal speed $v_x$ [m/s]"),
+    StateField(X.VY, "vy", "m/s", "lateral speed $v_y$ [m/s]"),
+    StateField(X.R, "r", "rad/s", "yaw rate $r$ [rad/s]"),
+    StateField(X.EPSI, "epsi", "rad", "heading error $e_\\psi$ [rad]"),
+    StateField(X.EY, "ey", "m", "lateral position $e_y$ [m]"),
+    StateField(X.S, "s", "m", "arc length $s$ [m]"),
+    StateField(X.THETA, "theta", "rad", "steering-wheel angle $\\theta$ [rad]"),
+    StateField(X.THETA_DOT, "theta_dot", "rad/s", "steering-wheel rate $\\dot\\theta$ [rad/s]"),
+)
+NX = len(STATE_FIELDS)
+"""Length of the augmented state [-]."""
+NXI = 6
+"""Length of the vehicle state xi (the first NXI components) [-]."""
+
+
+@dataclass(frozen=True)
+class TargetObservation:
+    """What the sensors report of one target vehicle (TV)."""
+
+    id: int
+    """Track id [-]."""
+    s: float
+    """Arc length of its CoG along the EV's reference (starting-lane) centre line [m]."""
+    v: float
+    """Speed along the road [m/s]."""
+    lane: int
+    """Lane, relative to the EV's starting lane (+1 left, -1 right) [-]."""
+    age: float = 0.0
+    """Time since this track was last measured [s]."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One measurement of the world, as a car's sensors give it, at time ``t``."""
+
+    t: float
+    """Time [s]."""
+    state: np.ndarray
+    """Measured augmented state zeta, laid out as :class:`X` (SI units per STATE_FIELDS)."""
+    kappa: float = 0.0
+    """Road curvature at the EV [1/m]."""
+    tau_d: float = 0.0
+    """Driver torque from the EPS torque sensor [Nm]."""
+    targets: tuple[TargetObservation, ...] = ()
+    """Tracked target vehicles."""
+    active: bool = True
+    """Whether the assistance is switched on (driver setting, system state)."""
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """Per-solve diagnostic record returned with every :class:`Command`."""
+
+    status: str
+    """"ok", "inactive", "fallback-shift", "fallback-ramp", "max-iter", ... ."""
+    iterations: int = 0
+    """Solver iterations (SQP steps for RTI) [-]."""
+    cost: float = float("nan")
+    """Optimal cost (13a) [-]."""
+    slack: float = 0.0
+    """Slack eps of (13e) [m]."""
+    solve_ms: float = 0.0
+    """Wall time of the solve [ms]."""
+    ey_min: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Lower lateral bound per prediction index 0..N [m] (index 0 is not constrained)."""
+    ey_max: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Upper lateral bound per prediction index 0..N [m]."""
+    plan_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Planned torques u_0..u_{N-1} [Nm]."""
+    plan_x: np.ndarray = field(default_factory=lambda: np.zeros((0, NX)))
+    """Predicted states zeta_0..zeta_N, shape (N+1, NX)."""
+    message: str = ""
+    """Why a fallback happened, or what the solver said."""
+
+    @property
+    def fallback(self) -> bool:
+        """Whether the command came from a fallback rather than a fresh solution."""
+        return self.status.startswith("fallback")
+
+
+@dataclass(frozen=True)
+class Command:
+    """The controller's output: torques to apply in turn, each held for ``dt``."""
+
+    moves: np.ndarray
+    """Corrective torques tau_c [Nm], applied one after the other."""
+    dt: float
+    """How long each move is held [s]."""
+    info: StepInfo
