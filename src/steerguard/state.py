@@ -94,6 +94,9 @@ class Observation:
     """Tracked target vehicles."""
     active: bool = True
     """Whether the assistance is switched on (driver setting, system state)."""
+    tau_applied: float = float("nan")
+    """Corrective torque the EPS applied last [Nm], as it reports it; NaN when unknown (the
+    controller then takes its own last move as u_{-1})."""
 
 
 @dataclass(frozen=True)
