@@ -1,0 +1,221 @@
+"""Solver benchmark: the RTI, the converged solver and do-mpc on the same OCP (13).
+
+All methods solve, in one run, the same sequence of OCPs taken along a closed loop of the
+paper case (so the lateral constraints are active part of the time). Each method's first
+move is compared with the converged (``exact``) solution at the same state.
+
+Timing is the wall time of the solve alone (``StepInfo.solve_ms`` for :class:`TorqueMPC`,
+``make_step`` for do-mpc); the lateral bounds are computed outside the timed region for
+every method. Never run by the tests.
+
+Usage::
+
+    python -m steerguard.bench.solver [--horizon N] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import json
+import math
+import time
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..control.constraints import lateral_bounds
+from ..control.mpc import TorqueMPC
+from ..models.augmented import euler_step
+from ..params import (
+    IDMParams,
+    MPCParams,
+    RoadParams,
+    SafetyParams,
+    SteeringParams,
+    VehicleParams,
+)
+from ..state import NX, Observation, X
+from .paper_case import paper_case_observations
+
+__all__ = ["run", "main", "DoMPCSolver"]
+
+
+class DoMPCSolver:
+    """The OCP (13) written for do-mpc 5.x (benchmark only; do-mpc is a dev dependency).
+
+    do-mpc has no u_{-1} in its constraints, so the last input is an extra state ``u_last``
+    (x_next = u) and (13d) is a constraint on ``u - u_last``. Its soft constraints carry
+    their own slacks; with ``nl_cons_single_slack`` one slack per soft constraint is shared
+    over the horizon and its penalty is added once per step, so ``M / N`` per step gives
+    M eps, as in (13a). Its nonlinear constraints act on x_0..x_{N-1}; e_y at the next step
+    depends on the state only (Euler), so (13e) for indices 1..N is written on x_k.
+    """
+
+    def __init__(self, vehicle=VehicleParams(), steering=SteeringParams(), mpc=MPCParams(),
+                 safety=SafetyParams(), road=RoadParams(), idm=IDMParams()) -> None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import do_mpc
+        self.vehicle, self.mpc, self.safety, self.road, self.idm = (
+            vehicle, mpc, safety, road, idm)
+        N, Ts = mpc.N, mpc.Ts
+        model = do_mpc.model.Model("discrete", "SX")
+        zeta = model.set_variable("_x", "zeta", (NX, 1))
+        u_last = model.set_variable("_x", "u_last")
+        tau = model.set_variable("_u", "tau")
+        lb = model.set_variable("_tvp", "ey_min")
+        ub = model.set_variable("_tvp", "ey_max")
+        model.set_rhs("zeta", euler_step(zeta, tau, 0.0, Ts, vehicle, steering))  # (13b)
+        model.set_rhs("u_last", tau)
+        model.setup()
+
+        ctrl = do_mpc.controller.MPC(model)
+        ctrl.settings.n_horizon = N
+        ctrl.settings.t_step = Ts
+        ctrl.settings.n_robust = 0
+        ctrl.settings.store_full_solution = False
+        ctrl.settings.nl_cons_single_slack = True
+        ctrl.settings.supress_ipopt_output()
+        ctrl.set_objective(
+            mterm=model.x["u_last"] * 0.0,
+            lterm=mpc.Q * tau**2 + mpc.R * (tau - u_last) ** 2,  # (13a)
+        )
+        ctrl.bounds["lower", "_u", "tau"] = mpc.tau_min  # (13c)
+        ctrl.bounds["upper", "_u", "tau"] = mpc.tau_max
+        ctrl.set_nl_cons("rate_up", tau - u_last, ub=mpc.dtau_max * Ts)  # (13d)
+        ctrl.set_nl_cons("rate_down", u_last - tau, ub=-mpc.dtau_min * Ts)
+        ey_next = euler_step(zeta, tau, 0.0, Ts, vehicle, steering)[X.EY]  # no u in it
+        ctrl.set_nl_cons("ey_low", lb - ey_next, ub=0.0, soft_constraint=True,
+                         penalty_term_cons=mpc.M / N)  # (13e)
+        ctrl.set_nl_cons("ey_high", ey_next - ub, ub=0.0, soft_constraint=True,
+                         penalty_term_cons=mpc.M / N)
+        self._tvp = ctrl.get_tvp_template()
+
+        def tvp_fun(_t):
+            return self._tvp
+
+        ctrl.set_tvp_fun(tvp_fun)
+        ctrl.setup()
+        self._ctrl = ctrl
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start."""
+        self._ctrl.reset_history()
+        self._ctrl.opt_x_num.master[:] = 0.0
+        self._first = True
+
+    def bounds(self, obs: Observation) -> None:
+        """Set the lateral bounds (10) for ``obs`` (not timed)."""
+        z = obs.state
+        b = lateral_bounds(z[X.EY], z[X.S], z[X.VX], obs.targets, self.mpc.N, self.mpc.Ts,
+                           self.road, self.vehicle, self.safety, self.idm)
+        for k in range(self.mpc.N + 1):
+            i = min(k + 1, self.mpc.N)  # stage k constrains index k+1
+            self._tvp["_tvp", k, "ey_min"] = b.ey_min[i]
+            self._tvp["_tvp", k, "ey_max"] = b.ey_max[i]
+
+    def solve(self, obs: Observation) -> float:
+        """Solve the OCP at ``obs`` (bounds set before); return the first move [Nm]."""
+        x0 = np.append(obs.state, obs.tau_applied).reshape(-1, 1)
+        if self._first:
+            self._ctrl.x0 = x0
+            self._ctrl.set_initial_guess()
+            self._first = False
+        return float(self._ctrl.make_step(x0)[0, 0])
+
+
+def _stats(times_ms: Sequence[float], diffs: Sequence[float]) -> dict:
+    t = np.asarray(times_ms)
+    return {
+        "median_ms": float(np.median(t)),
+        "p95_ms": float(np.percentile(t, 95)),
+        "p99_ms": float(np.percentile(t, 99)),
+        "max_abs_torque_diff_nm": float(np.max(diffs)),
+    }
+
+
+def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
+        with_do_mpc: bool = True) -> dict:
+    """Time every method on the same sequence of OCPs and compare their first moves.
+
+    Parameters
+    ----------
+    horizon : prediction horizon N [steps].
+    json_path : if given, write the result there as JSON.
+    min_solves : at least this many timed solves per method [-].
+    with_do_mpc : include do-mpc (needs the dev dependency).
+
+    Returns
+    -------
+    dict ``{"N": N, "methods": {name: {"median_ms", "p95_ms", "p99_ms",
+    "max_abs_torque_diff_nm"}}}``.
+    """
+    mpc = dataclasses.replace(MPCParams(), N=horizon)
+    exact = TorqueMPC(mpc=mpc, solver="exact")
+    observations, commands = paper_case_observations(exact)
+    reference = np.array([c.moves[0] for c in commands])
+    reps = max(1, math.ceil(min_solves / len(observations)))
+
+    methods: dict[str, object] = {
+        "rti": TorqueMPC(mpc=mpc, solver="rti"),
+        "rti2": TorqueMPC(mpc=mpc, solver="rti", sqp_steps=2),
+        "exact": TorqueMPC(mpc=mpc, solver="exact"),
+    }
+    if with_do_mpc:
+        methods["do-mpc"] = DoMPCSolver(mpc=mpc)
+
+    result: dict = {"N": horizon, "methods": {}}
+    for name, method in methods.items():
+        times: list[float] = []
+        diffs: list[float] = []
+        for rep in range(reps + 1):  # the first pass warms up and is not counted
+            method.reset()
+            gc.collect()
+            gc.disable()
+            try:
+                for obs, ref in zip(observations, reference):
+                    if isinstance(method, DoMPCSolver):
+                        method.bounds(obs)
+                        t0 = time.perf_counter()
+                        u0 = method.solve(obs)
+                        ms = 1e3 * (time.perf_counter() - t0)
+                    else:
+                        cmd = method.step(obs)
+                        u0, ms = float(cmd.moves[0]), cmd.info.solve_ms
+                    if rep > 0:
+                        times.append(ms)
+                        diffs.append(abs(u0 - ref))
+            finally:
+                gc.enable()
+        result["methods"][name] = _stats(times, diffs)
+
+    print(f"OCP (13), N = {horizon}, {len(observations)} states of the paper case x {reps} "
+          f"= {len(observations) * reps} timed solves per method")
+    print(f"{'method':8s} {'median ms':>10s} {'p95 ms':>8s} {'p99 ms':>8s} "
+          f"{'|du0| vs exact [Nm]':>20s}")
+    for name, s in result["methods"].items():
+        print(f"{name:8s} {s['median_ms']:10.3f} {s['p95_ms']:8.3f} {s['p99_ms']:8.3f} "
+              f"{s['max_abs_torque_diff_nm']:20.2e}")
+    if json_path:
+        with open(json_path, "w") as fh:
+            json.dump(result, fh, indent=2)
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry: ``--horizon N`` (default 10), ``--json FILE``."""
+    ap = argparse.ArgumentParser(prog="steerguard-bench-solver", description=__doc__.split(
+        "\n\n")[0])
+    ap.add_argument("--horizon", type=int, default=10, help="prediction horizon N [steps]")
+    ap.add_argument("--json", metavar="FILE", default=None, help="write the result as JSON")
+    args = ap.parse_args(argv)
+    run(horizon=args.horizon, json_path=args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,399 @@
+"""The torque-based steering-assistance NMPC (SPEC sections 6 and 9).
+
+Two solvers are built once from the one description of (13) in :mod:`.ocp`:
+
+- ``"rti"``: real-time iteration. One (or ``sqp_steps``) Gauss-Newton SQP step(s) on the
+  condensed problem with qpOASES; the shift of the previous plan, the rollout, the
+  linearisation of e_y(U) and the QP are one CasADi ``Function``, so Python is crossed once
+  per solve. The Hessian is constant because the cost (13a) is quadratic.
+- ``"exact"``: IPOPT to convergence on the condensed NLP, warm-started in primal and dual.
+
+:class:`TorqueMPC` owns the warm start, the shift, the fallbacks and a final guard that
+clips every move to the torque and rate limits, whatever the solver returned.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..params import (
+    IDMParams,
+    MPCParams,
+    RoadParams,
+    SafetyParams,
+    SteeringParams,
+    VehicleParams,
+)
+from ..state import NX, Command, Observation, StepInfo, X
+from .constraints import lateral_bounds
+from .ocp import CondensedOCP, build_ocp
+
+__all__ = ["TorqueMPC", "SOLVERS"]
+
+SOLVERS = ("rti", "exact")
+"""Names of the solvers :class:`TorqueMPC` can be built with."""
+
+
+@dataclass
+class _Result:
+    w: np.ndarray
+    cost: float
+    iterations: int
+    ok: bool
+    message: str
+    plan_x: np.ndarray | None = None
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout: qpOASES prints its copyright banner whenever a problem
+    object is created, whatever ``printLevel`` says (CasADi creates one at construction
+    and one on the first call of an enclosing Function)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+            try:
+                yield
+            finally:
+                libc.fflush(None)
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
+def _shift(w: np.ndarray, n: int, N: int) -> np.ndarray:
+    """Drop the first ``n`` torques of the plan ``w = [U, eps]``, repeat the last one."""
+    U = w[:N]
+    return np.concatenate([U[n:], np.repeat(U[-1], n), w[N:]])
+
+
+class _RTISolver:
+    """Gauss-Newton RTI on the condensed problem, qpOASES, one CasADi call per solve."""
+
+    def __init__(self, ocp: CondensedOCP, sqp_steps: int = 1) -> None:
+        if sqp_steps < 1:
+            raise ValueError(f"sqp_steps = {sqp_steps!r}: expected an integer >= 1")
+        self.ocp = ocp
+        self.sqp_steps = int(sqp_steps)
+        mpc, N, Ts = ocp.mpc, ocp.N, ocp.Ts
+        m = mpc.moves_per_solve
+        nw = N + 1
+
+        # Linearisation of the lateral offsets, in SX (fast to evaluate).
+        Us = ca.SX.sym("U", N)
+        z0s = ca.SX.sym("zeta0", NX)
+        ks = ca.SX.sym("kappa", N)
+        ey = ocp.ey_of_u(Us, z0s, ks)
+        lin = ca.Function("ey_lin", [Us, z0s, ks], [ey, ca.jacobian(ey, Us)])
+        ey_sp, J_sp = lin.sparsity_out(0), lin.sparsity_out(1)
+        del ey_sp
+        cost_fn = ca.Function("cost", [ocp.w, ocp.p], [ocp.cost])
+
+        # Constant Hessian of (13a): 2 (Q I + R D^T D) on the torques, 1e-6 on the slack
+        # (without it the slack has no curvature; NOTES: some QP solvers then go wrong).
+        D = np.eye(N) - np.eye(N, k=-1)
+        H = np.zeros((nw, nw))
+        H[:N, :N] = 2.0 * (mpc.Q * np.eye(N) + mpc.R * D.T @ D)
+        H[N, N] = 1e-6
+        H = ca.DM(H)
+
+        # Constraint matrix: rate rows (exact, linear) and the two soft-bound blocks.
+        Jsym = ca.MX.sym("J", J_sp)
+        one = ca.MX.ones(N, 1)
+        A_expr = ca.vertcat(
+            ca.horzcat(ca.MX(ca.DM(D)), ca.MX(N, 1)),  # (13d)
+            ca.horzcat(Jsym, one),  # (13e) lower, linearised
+            ca.horzcat(-Jsym, one),  # (13e) upper, linearised
+        )
+        A_fn = ca.Function("A", [Jsym], [A_expr])
+        with _quiet_stdout():
+            qp = ca.conic(
+                "rti_qp", "qpoases",
+                {"h": H.sparsity(), "a": A_expr.sparsity()},
+                {"printLevel": "none", "error_on_fail": True, "sparse": False},
+            )
+
+        w_prev = ca.MX.sym("w_prev", nw)
+        p = ca.MX.sym("p", ocp.n_p)
+        zeta0 = p[:NX]
+        u_prev = p[NX]
+        kappa = p[NX + 1:NX + 1 + N]
+        lb = p[NX + 1 + N:NX + 1 + 2 * N]
+        ub = p[NX + 1 + 2 * N:]
+
+        # Shift the previous plan by the moves applied since (SPEC section 9).
+        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))
+        w = ca.vertcat(U, 0.0)
+        e0 = ca.DM.zeros(N)
+        e0[0] = 1.0
+        gvec = ca.vertcat(-2.0 * mpc.R * u_prev * e0, mpc.M)  # linear part of (13a)
+        lba_rate = mpc.dtau_min * Ts + u_prev * e0  # (13d), u_0 - u_{-1} >= dtau_min Ts
+        uba_rate = mpc.dtau_max * Ts + u_prev * e0
+        inf = ca.DM.inf(N)
+        for _ in range(self.sqp_steps):
+            ey_bar, J = lin(w[:N], zeta0, kappa)
+            c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
+            sol = qp(
+                h=H, g=gvec, a=A_fn(J),
+                lba=ca.vertcat(lba_rate, lb - c, c - ub),  # (13e) linearised
+                uba=ca.vertcat(uba_rate, inf, inf),
+                lbx=ocp.lbw, ubx=ocp.ubw, x0=w,
+            )
+            w = sol["x"]
+        Xs = ocp.rollout(zeta0, w[:N], kappa)
+        self._fn = ca.Function(
+            "rti_step", [w_prev, p], [w, cost_fn(w, p), Xs], ["w_prev", "p"], ["w", "cost", "X"]
+        )
+        # Warm-up call: allocates the QP memory (and its banner) now, not in the first solve.
+        z = np.zeros(NX)
+        z[X.VX] = 10.0
+        with _quiet_stdout():
+            self._fn(np.zeros(nw), ocp.pack(z, 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0)))
+
+    def reset(self) -> None:
+        """Nothing to forget here (qpOASES hot starts from its own memory)."""
+
+    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
+        """One RTI step from the previous (unshifted) plan ``w_prev``."""
+        w, cost, Xs = self._fn(w_prev, p)
+        return _Result(
+            np.asarray(w).ravel(), float(cost), self.sqp_steps, True, "",
+            np.asarray(Xs).T,
+        )
+
+
+class _ExactSolver:
+    """IPOPT to convergence on the condensed NLP, warm-started in primal and dual."""
+
+    def __init__(self, ocp: CondensedOCP, tol: float = 1e-8) -> None:
+        self.ocp = ocp
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": tol,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_bound_frac": 1e-9,
+            "ipopt.warm_start_slack_bound_push": 1e-9,
+            "ipopt.warm_start_slack_bound_frac": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9,
+            "ipopt.mu_init": 1e-4,
+        }
+        self._nlp = ca.nlpsol(
+            "exact", "ipopt", {"x": ocp.w, "p": ocp.p, "f": ocp.cost, "g": ocp.g}, opts
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the dual warm start."""
+        self._lam_x = np.zeros(self.ocp.N + 1)
+        self._lam_g = np.zeros(self.ocp.g.numel())
+
+    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
+        """Solve to convergence from the shifted plan and the last duals."""
+        ocp = self.ocp
+        x0 = _shift(w_prev, ocp.mpc.moves_per_solve, ocp.N)
+        x0[:ocp.N] = np.clip(x0[:ocp.N], ocp.lbw[:ocp.N], ocp.ubw[:ocp.N])
+        N, m = ocp.N, ocp.mpc.moves_per_solve
+        # Duals shifted like the primal: each block of g has one row per prediction step.
+        lam_g = self._lam_g.reshape(3, N)
+        lam_g = np.concatenate([lam_g[:, m:], np.repeat(lam_g[:, -1:], m, axis=1)], axis=1)
+        lam_x = _shift(self._lam_x, m, N)
+        sol = self._nlp(
+            x0=x0, p=p, lbx=ocp.lbw, ubx=ocp.ubw, lbg=ocp.lbg, ubg=ocp.ubg,
+            lam_x0=lam_x, lam_g0=lam_g.ravel(),
+        )
+        st = self._nlp.stats()
+        ok = bool(st.get("success", False))
+        w = np.asarray(sol["x"]).ravel()
+        if ok:
+            self._lam_x = np.asarray(sol["lam_x"]).ravel()
+            self._lam_g = np.asarray(sol["lam_g"]).ravel()
+        return _Result(w, float(sol["f"]), int(st.get("iter_count", 0)), ok,
+                       "" if ok else str(st.get("return_status", "failed")))
+
+
+class TorqueMPC:
+    """Nonlinear MPC of the corrective steering torque (SPEC sections 6 and 9).
+
+    Parameters
+    ----------
+    vehicle, steering : prediction-model parameters.
+    mpc : OCP settings (horizon, weights, torque and rate limits, Ts, T_mpc).
+    safety, road, idm : parameters of the safety boxes, the lanes and the TV prediction
+        used for the lateral bounds (10).
+    solver : ``"rti"`` (real-time iteration, qpOASES) or ``"exact"`` (IPOPT to convergence).
+    sqp_steps : Gauss-Newton steps per solve for ``"rti"`` [-].
+    fail_hook : optional callable, called once per solve; when it returns True the solver's
+        output is discarded as if it had failed (fault injection).
+
+    Notes
+    -----
+    Every :meth:`step` returns ``mpc.moves_per_solve`` moves: ``u_0`` for the first Ts,
+    then ``u_1``, ...; the last one is the next solve's ``u_{-1}`` unless the observation
+    reports the applied torque (SPEC section 9).
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleParams = VehicleParams(),
+        steering: SteeringParams = SteeringParams(),
+        mpc: MPCParams = MPCParams(),
+        safety: SafetyParams = SafetyParams(),
+        road: RoadParams = RoadParams(),
+        idm: IDMParams = IDMParams(),
+        solver: str = "rti",
+        sqp_steps: int = 1,
+        fail_hook: Callable[[], bool] | None = None,
+    ) -> None:
+        if solver not in SOLVERS:
+            raise ValueError(f"solver = {solver!r}: expected one of {', '.join(SOLVERS)}")
+        self.vehicle, self.steering, self.mpc = vehicle, steering, mpc
+        self.safety, self.road, self.idm = safety, road, idm
+        self.solver = solver
+        self.fail_hook = fail_hook
+        self.ocp = build_ocp(vehicle, steering, mpc)
+        self._solver = _RTISolver(self.ocp, sqp_steps) if solver == "rti" else _ExactSolver(
+            self.ocp)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan, the warm start and the last move (a new run)."""
+        N = self.mpc.N
+        self._plan = np.zeros(N + 1)
+        self._remaining = 0  # real (not padded) moves left in self._plan
+        self._last_move = 0.0
+        self._solver.reset()
+
+    # -- helpers -------------------------------------------------------------------------
+
+    def _guard(self, moves: np.ndarray, u_prev: float) -> np.ndarray:
+        """Final guard: each move within the rate limit of the one before, then within the
+        torque limits (the absolute limit wins); NaN becomes the previous move."""
+        mp = self.mpc
+        out = np.empty(len(moves))
+        prev = u_prev
+        for k, u in enumerate(moves):
+            u = prev if not math.isfinite(u) else u
+            u = min(max(u, prev + mp.dtau_min * mp.Ts), prev + mp.dtau_max * mp.Ts)  # (13d)
+            u = min(max(u, mp.tau_min), mp.tau_max)  # (13c)
+            out[k] = prev = u
+        return out
+
+    def _ramp(self, u_prev: float) -> np.ndarray:
+        """Moves toward zero torque as fast as the rate limit (13d) allows."""
+        mp = self.mpc
+        out = np.empty(mp.moves_per_solve)
+        prev = u_prev
+        for k in range(mp.moves_per_solve):
+            prev = max(prev + mp.dtau_min * mp.Ts, 0.0) if prev > 0 else min(
+                prev + mp.dtau_max * mp.Ts, 0.0)
+            out[k] = prev
+        return out
+
+    def _finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
+        moves = self._guard(moves, u_prev)
+        self._last_move = float(moves[-1])
+        return Command(moves=moves, dt=self.mpc.Ts, info=info)
+
+    # -- the step ------------------------------------------------------------------------
+
+    def step(self, obs: Observation) -> Command:
+        """One solve: bounds, OCP, fallbacks, guard.
+
+        Parameters
+        ----------
+        obs : Observation
+            Measured state, curvature [1/m], targets, whether the assistance is on, and
+            the torque the EPS applied last [Nm] (NaN when unknown).
+
+        Returns
+        -------
+        Command
+            ``mpc.moves_per_solve`` torques [Nm], each held ``mpc.Ts`` [s], and a
+            :class:`~steerguard.state.StepInfo`.
+        """
+        mp = self.mpc
+        N, m = mp.N, mp.moves_per_solve
+        u_prev = obs.tau_applied if math.isfinite(obs.tau_applied) else self._last_move
+        if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
+            self._plan = np.zeros(N + 1)
+            self._remaining = 0
+            return self._finish(self._ramp(u_prev), u_prev,
+                                StepInfo("inactive", message="assistance switched off"))
+
+        zeta0 = np.asarray(obs.state, dtype=float)
+        b = lateral_bounds(
+            float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX]), obs.targets, N, mp.Ts,
+            self.road, self.vehicle, self.safety, self.idm,
+        )
+        p = self.ocp.pack(zeta0, u_prev, obs.kappa, b.ey_min[1:], b.ey_max[1:])
+
+        t0 = time.perf_counter()
+        try:
+            res = self._solver.solve(p, self._plan)
+        except RuntimeError as exc:  # CasADi raises on a failed QP / evaluation error
+            res = _Result(np.full(N + 1, np.nan), math.nan, 0, False,
+                          f"solver error: {str(exc).strip().splitlines()[-1]}")
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+
+        failure = ""
+        if not res.ok:
+            failure = res.message or "solver failed"
+        elif not np.all(np.isfinite(res.w)):
+            failure = "non-finite solver output"
+        elif self.fail_hook is not None and self.fail_hook():
+            failure = "fault injected by fail_hook"
+
+        if not failure:
+            w = res.w
+            plan_x = res.plan_x
+            if plan_x is None:
+                plan_x = np.asarray(self.ocp.rollout(zeta0, w[:N], p[NX + 1:NX + 1 + N])).T
+            self._plan, self._remaining = w.copy(), N
+            info = StepInfo(
+                "ok", iterations=res.iterations, cost=res.cost, slack=float(w[N]),
+                solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max, plan_u=w[:N].copy(),
+                plan_x=plan_x, message=res.message,
+            )
+            return self._finish(w[:m], u_prev, info)
+
+        # Fallback: the previous plan shifted by the moves applied since, while it lasts.
+        self._remaining -= m
+        if self._remaining >= m:
+            self._plan = _shift(self._plan, m, N)
+            plan_u = self._plan[:N].copy()
+            plan_x = np.asarray(self.ocp.rollout(zeta0, plan_u, p[NX + 1:NX + 1 + N])).T
+            info = StepInfo(
+                "fallback-shift", iterations=res.iterations, slack=float("nan"),
+                solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max, plan_u=plan_u,
+                plan_x=plan_x, message=f"{failure}; applying the shifted previous plan",
+            )
+            return self._finish(plan_u[:m], u_prev, info)
+        self._plan = np.zeros(N + 1)
+        self._remaining = 0
+        info = StepInfo(
+            "fallback-ramp", iterations=res.iterations, slack=float("nan"), solve_ms=solve_ms,
+            ey_min=b.ey_min, ey_max=b.ey_max,
+            message=f"{failure}; no previous plan left, ramping to zero torque",
+        )
+        return self._finish(self._ramp(u_prev), u_prev, info)

@@ -1,0 +1,152 @@
+"""The optimal control problem (13) as a *description*, separate from the solvers built
+from it (acados style; SPEC section 6).
+
+Condensed (single-shooting) form: the states are eliminated by the Euler rollout (13b), so
+the decision variables are only the torques ``u_0..u_{N-1}`` and one slack ``eps``::
+
+    w = [u_0, ..., u_{N-1}, eps]                      (N + 1 variables)
+    p = [zeta_0 (8), u_{-1}, kappa_0..kappa_{N-1}, ey_min_1..ey_min_N, ey_max_1..ey_max_N]
+
+The description is built once; the solvers in :mod:`steerguard.control.mpc` are built once
+from it and are then called with new parameters ``p`` every T_mpc.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..models.augmented import euler_step
+from ..params import MPCParams, SteeringParams, VehicleParams
+from ..state import NX, X
+
+__all__ = ["CondensedOCP", "build_ocp"]
+
+
+@dataclass(frozen=True)
+class CondensedOCP:
+    """Symbolic description of (13) in condensed form, with its numeric bounds.
+
+    All constraints are written as ``lbg <= g(w, p) <= ubg`` with *constant* ``lbg``,
+    ``ubg`` (everything that changes between solves is in ``p``), and ``lbw <= w <= ubw``.
+    """
+
+    N: int
+    """Horizon [steps]."""
+    Ts: float
+    """Model step [s]."""
+    mpc: MPCParams
+    """The settings the problem was built from."""
+    w: ca.SX
+    """Decision variables ``[u_0..u_{N-1} (Nm), eps (m)]``, shape (N+1, 1)."""
+    p: ca.SX
+    """Parameters, laid out as in the module docstring, shape (n_p, 1)."""
+    cost: ca.SX
+    """Objective (13a) [-]."""
+    g: ca.SX
+    """Constraints ``[u_i - u_{i-1} (N); ey_{i} + eps - ey_min_i (N); ey_max_i + eps - ey_i
+    (N)]`` for i = 0..N-1 (rates) and i = 1..N (lateral bounds)."""
+    lbg: np.ndarray
+    """Lower bounds of ``g``."""
+    ubg: np.ndarray
+    """Upper bounds of ``g``."""
+    lbw: np.ndarray
+    """Lower bounds of ``w``: tau_min for each torque, 0 for the slack (13c), (13f)."""
+    ubw: np.ndarray
+    """Upper bounds of ``w``."""
+    rollout: ca.Function
+    """``rollout(zeta0 (8), U (N), kappa (N)) -> Xs (8, N+1)``: the Euler prediction (13b)."""
+    ey_of_u: ca.Function
+    """``ey_of_u(U (N), zeta0 (8), kappa (N)) -> ey_1..ey_N (N)``: predicted lateral offsets."""
+
+    @property
+    def n_p(self) -> int:
+        """Number of parameters [-]."""
+        return self.p.numel()
+
+    def pack(self, zeta0, u_prev: float, kappa, ey_min, ey_max) -> np.ndarray:
+        """Parameter vector ``p`` from its parts.
+
+        Parameters
+        ----------
+        zeta0 : array_like, shape (8,)
+            Measured augmented state (13f), laid out as :class:`steerguard.state.X`.
+        u_prev : float
+            Input applied last, u_{-1} [Nm] (13f).
+        kappa : float or array_like, shape (N,)
+            Curvature per prediction step [1/m].
+        ey_min, ey_max : array_like, shape (N,)
+            Lateral bounds for prediction indices 1..N [m] (13e).
+        """
+        N = self.N
+        out = np.empty(NX + 1 + 3 * N)
+        out[:NX] = zeta0
+        out[NX] = u_prev
+        out[NX + 1:NX + 1 + N] = np.broadcast_to(kappa, (N,))
+        out[NX + 1 + N:NX + 1 + 2 * N] = ey_min
+        out[NX + 1 + 2 * N:] = ey_max
+        return out
+
+
+def build_ocp(
+    vehicle: VehicleParams = VehicleParams(),
+    steering: SteeringParams = SteeringParams(),
+    mpc: MPCParams = MPCParams(),
+) -> CondensedOCP:
+    """Build the condensed description of (13) once, with CasADi SX.
+
+    Parameters
+    ----------
+    vehicle, steering, mpc : parameter sets of the prediction model and of the OCP.
+
+    Returns
+    -------
+    CondensedOCP
+    """
+    N, Ts = mpc.N, mpc.Ts
+    U = ca.SX.sym("u", N)
+    eps = ca.SX.sym("eps")
+    zeta0 = ca.SX.sym("zeta0", NX)
+    u_prev = ca.SX.sym("u_prev")
+    kappa = ca.SX.sym("kappa", N)
+    lb = ca.SX.sym("ey_min", N)
+    ub = ca.SX.sym("ey_max", N)
+
+    zs = [zeta0]
+    for i in range(N):
+        zs.append(euler_step(zs[-1], U[i], kappa[i], Ts, vehicle, steering))  # (13b)
+    Xs = ca.horzcat(*zs)
+    ey = Xs[X.EY, 1:].T  # ey_1..ey_N
+
+    du = U - ca.vertcat(u_prev, U[:-1])  # u_i - u_{i-1}, i = 0..N-1
+    cost = mpc.Q * ca.sumsqr(U) + mpc.R * ca.sumsqr(du) + mpc.M * eps  # (13a)
+    g = ca.vertcat(
+        du,  # (13d), bounded by dtau * Ts below
+        ey + eps - lb,  # (13e) ey_min - eps <= ey
+        ub + eps - ey,  # (13e) ey <= ey_max + eps
+    )
+    inf = np.inf
+    lbg = np.concatenate([np.full(N, mpc.dtau_min * Ts), np.zeros(2 * N)])  # (13d), (13e)
+    ubg = np.concatenate([np.full(N, mpc.dtau_max * Ts), np.full(2 * N, inf)])
+    lbw = np.append(np.full(N, mpc.tau_min), 0.0)  # (13c), eps >= 0 (13f)
+    ubw = np.append(np.full(N, mpc.tau_max), inf)  # (13c)
+
+    rollout = ca.Function("rollout", [zeta0, U, kappa], [Xs], ["zeta0", "U", "kappa"], ["X"])
+    ey_of_u = ca.Function("ey_of_u", [U, zeta0, kappa], [ey], ["U", "zeta0", "kappa"], ["ey"])
+    return CondensedOCP(
+        N=N,
+        Ts=Ts,
+        mpc=mpc,
+        w=ca.vertcat(U, eps),
+        p=ca.vertcat(zeta0, u_prev, kappa, lb, ub),
+        cost=cost,
+        g=g,
+        lbg=lbg,
+        ubg=ubg,
+        lbw=lbw,
+        ubw=ubw,
+        rollout=rollout,
+        ey_of_u=ey_of_u,
+    )
