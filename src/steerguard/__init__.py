@@ -13,6 +13,7 @@ from .params import (
     VehicleParams,
 )
 from .state import NX, STATE_FIELDS, Command, Observation, StepInfo, TargetObservation, X
+from .control import NullController, TorqueMPC, make_controller
 
 __version__ = "0.1.0"
 
@@ -30,4 +31,7 @@ __all__ = [
     "StepInfo",
     "TargetObservation",
     "X",
+    "NullController",
+    "TorqueMPC",
+    "make_controller",
 ]

@@ -159,9 +159,12 @@ class _RTISolver:
             )
             w = sol["x"]
         Xs = ocp.rollout(zeta0, w[:N], kappa)
+        # One output vector [w, cost, vec(X)]: each output costs microseconds of conversion.
         self._fn = ca.Function(
-            "rti_step", [w_prev, p], [w, cost_fn(w, p), Xs], ["w_prev", "p"], ["w", "cost", "X"]
+            "rti_step", [w_prev, p], [ca.vertcat(w, cost_fn(w, p), ca.vec(Xs))],
+            ["w_prev", "p"], ["out"],
         )
+        self._nw = nw
         # Warm-up call: allocates the QP memory (and its banner) now, not in the first solve.
         z = np.zeros(NX)
         z[X.VX] = 10.0
@@ -173,11 +176,10 @@ class _RTISolver:
 
     def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
         """One RTI step from the previous (unshifted) plan ``w_prev``."""
-        w, cost, Xs = self._fn(w_prev, p)
-        return _Result(
-            np.asarray(w).ravel(), float(cost), self.sqp_steps, True, "",
-            np.asarray(Xs).T,
-        )
+        out = np.asarray(self._fn(w_prev, p)).ravel()
+        nw = self._nw
+        return _Result(out[:nw], float(out[nw]), self.sqp_steps, True, "",
+                       out[nw + 1:].reshape(self.ocp.N + 1, NX))
 
 
 class _ExactSolver:
@@ -196,7 +198,8 @@ class _ExactSolver:
             "ipopt.warm_start_slack_bound_push": 1e-9,
             "ipopt.warm_start_slack_bound_frac": 1e-9,
             "ipopt.warm_start_mult_bound_push": 1e-9,
-            "ipopt.mu_init": 1e-4,
+            "ipopt.mu_init": 1e-6,
+            "ipopt.bound_relax_factor": 0.0,
         }
         self._nlp = ca.nlpsol(
             "exact", "ipopt", {"x": ocp.w, "p": ocp.p, "f": ocp.cost, "g": ocp.g}, opts
