@@ -1,0 +1,177 @@
+"""Metrics of one run, computed from its :class:`~steerguard.record.RunLog` (and its meta)
+only.
+
+Geometry: every car is a rectangle of ``vehicle.length`` x ``vehicle.width`` in the road
+frame (s along the EV's starting-lane centre line, e_y to the left). The EV's rectangle is
+turned by its heading error e_psi, the TVs' are aligned with the road (they drive at their
+lane centres). On a curved road the road frame is treated as flat, which is exact to
+O(kappa * car length), i.e. a few millimetres on the library's bends.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..control.constraints import box_extent
+from ..params import MPCParams, RoadParams, SafetyParams, VehicleParams
+from ..record.log import RunLog, write_atomic
+from ..road import lane_span
+
+__all__ = ["summarize", "write_summary", "rectangle_distance", "SUMMARY_KEYS",
+           "INTERVENTION_NM"]
+
+INTERVENTION_NM = 0.05
+"""|tau_c| above which the controller counts as intervening [Nm]."""
+
+SUMMARY_KEYS = (
+    "scenario", "controller", "collision", "min_distance_m", "max_ey_m", "min_ey_m",
+    "intervention_start_s", "max_abs_torque_nm", "max_abs_torque_rate_nm_s",
+    "box_intrusion_s", "solve_ms_median", "solve_ms_p99",
+)
+"""The keys every summary has (SI units; None where not applicable)."""
+
+
+def _params(log: RunLog, key: str, cls):
+    d = log.meta.get("params", {}).get(key)
+    return cls(**d) if d else cls()
+
+
+def _corners(cs, cy, heading, length, width) -> np.ndarray:
+    """Corners (K, 4, 2) of rectangles centred at (cs, cy) [m] turned by ``heading`` [rad]."""
+    hl, hw = 0.5 * length, 0.5 * width
+    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    xs = cs[:, None] + c * local[:, 0] - s * local[:, 1]
+    ys = cy[:, None] + s * local[:, 0] + c * local[:, 1]
+    return np.stack([xs, ys], axis=-1)
+
+
+def _point_segment(p, a, b) -> np.ndarray:
+    """Distances (K, P, E) from points p (K, P, 2) to segments a-b (K, E, 2)."""
+    ab = (b - a)[:, None, :, :]
+    ap = p[:, :, None, :] - a[:, None, :, :]
+    t = np.clip(np.sum(ap * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), 0.0, 1.0)
+    d = ap - t[..., None] * ab
+    return np.sqrt(np.sum(d * d, -1))
+
+
+def rectangle_distance(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Distance [m] between convex quadrilaterals A and B given by corners (K, 4, 2); 0
+    where they overlap (separating-axis test)."""
+    overlap = np.ones(A.shape[0], dtype=bool)
+    for P in (A, B):
+        for e in range(2):
+            axis = P[:, e + 1] - P[:, e]
+            axis = np.stack([-axis[:, 1], axis[:, 0]], -1)
+            pa = np.einsum("kij,kj->ki", A, axis)
+            pb = np.einsum("kij,kj->ki", B, axis)
+            overlap &= ~((pa.max(1) < pb.min(1)) | (pb.max(1) < pa.min(1)))
+    Ae, Be = np.roll(A, -1, axis=1), np.roll(B, -1, axis=1)
+    d = np.minimum(_point_segment(A, B, Be).min(axis=(1, 2)),
+                   _point_segment(B, A, Ae).min(axis=(1, 2)))
+    return np.where(overlap, 0.0, d)
+
+
+def _none_if_nan(v) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def summarize(log: RunLog) -> dict:
+    """Summary of a run (JSON-ready, SI units, None where not applicable).
+
+    Keys
+    ----
+    scenario, controller : names from the log's meta
+    collision : whether the EV's rectangle overlapped a TV's at any step
+    min_distance_m : smallest distance between the EV's and any TV's rectangle [m]
+        (oriented rectangles: the EV turned by e_psi, TVs road-aligned); None without TVs
+    max_ey_m, min_ey_m : extremes of the EV's lateral offset [m]
+    intervention_start_s : first time |tau_c| > 0.05 Nm [s]; None if never
+    max_abs_torque_nm : max |tau_c| [Nm]
+    max_abs_torque_rate_nm_s : max |change of tau_c between consecutive held moves| / Ts
+        [Nm/s] (the rate of (13d); tau_c is a staircase of moves held Ts each)
+    box_intrusion_s : time [s] the EV's body spent in a TV's lane within that TV's safety
+        box (9) (union over TVs)
+    solve_ms_median, solve_ms_p99 : solve wall times [ms]; None for the null controller
+    plus: final_ey_m, final_lane, lane_change_completed, intervention_end_s (last time
+    |tau_c| > 0.05 Nm), max_abs_theta_rad, duration_s, n_targets, yield_s (when the
+    simulated driver gave up).
+    """
+    vp = _params(log, "vehicle", VehicleParams)
+    road = _params(log, "road", RoadParams)
+    safety = _params(log, "safety", SafetyParams)
+    mpc = _params(log, "mpc", MPCParams)
+    t, ey, s = log.t, log.column("ey"), log.column("s")
+    epsi, vx = log.column("epsi"), log.column("vx")
+    dt = float(log.meta.get("dt", t[1] - t[0] if t.size > 1 else 0.0))
+    tau = log.tau_c
+
+    collision, min_dist = False, None
+    box_time = 0.0
+    if log.n_tv:
+        ev = _corners(s, ey, epsi, vp.length, vp.width)
+        zero = np.zeros_like(s)
+        in_box = np.zeros(t.size, dtype=bool)
+        hw = 0.5 * vp.width
+        dists = []
+        for i in range(log.n_tv):
+            tv = _corners(log.tv_s[:, i], log.tv_ey[:, i], zero, vp.length, vp.width)
+            dists.append(rectangle_distance(ev, tv))
+            lo, hi = lane_span(road, int(round(log.tv_ey[0, i] / road.lane_width)))
+            in_lane = (ey + hw > lo) & (ey - hw < hi)
+            d_rear, d_front = box_extent(log.tv_v[:, i], vx, safety)  # (9a), (9b)
+            in_box |= in_lane & (s >= log.tv_s[:, i] - d_rear) & (s <= log.tv_s[:, i] + d_front)
+        dmin = np.min(dists, axis=0)
+        collision = bool(np.any(dmin <= 0.0))
+        min_dist = float(dmin.min())
+        box_time = float(np.count_nonzero(in_box[:-1]) * dt)
+
+    act = np.flatnonzero(np.abs(tau) > INTERVENTION_NM)
+    step = max(1, int(round(mpc.Ts / dt))) if dt > 0 else 1
+    held = tau[::step]
+    rate = float(np.max(np.abs(np.diff(held))) / mpc.Ts) if held.size > 1 else 0.0
+    kind = log.meta.get("controller", "")
+    sm = np.asarray(log.solve_ms, dtype=float)
+    sm = sm[np.isfinite(sm)]
+    no_solver = kind == "none" or sm.size == 0
+    final_lane = int(math.floor(ey[-1] / road.lane_width + 0.5))
+    drv = log.meta.get("params", {}).get("driver", {})
+    target = 0
+    if drv.get("maneuver") == "lane-change":
+        target = 1 if drv.get("direction", "left") == "left" else -1
+    return {
+        "scenario": log.meta.get("scenario", ""),
+        "controller": kind,
+        "collision": collision,
+        "min_distance_m": min_dist,
+        "max_ey_m": float(ey.max()),
+        "min_ey_m": float(ey.min()),
+        "intervention_start_s": float(t[act[0]]) if act.size else None,
+        "max_abs_torque_nm": float(np.max(np.abs(tau))) if tau.size else 0.0,
+        "max_abs_torque_rate_nm_s": rate,
+        "box_intrusion_s": box_time,
+        "solve_ms_median": None if no_solver else float(np.median(sm)),
+        "solve_ms_p99": None if no_solver else float(np.percentile(sm, 99)),
+        "final_ey_m": float(ey[-1]),
+        "final_lane": final_lane,
+        "lane_change_completed": bool(target != 0 and final_lane == target
+                                      and abs(ey[-1] - target * road.lane_width) < 0.3),
+        "intervention_end_s": float(t[act[-1]]) if act.size else None,
+        "max_abs_theta_rad": float(np.max(np.abs(log.column("theta")))),
+        "duration_s": float(t[-1]) if t.size else 0.0,
+        "n_targets": log.n_tv,
+        "yield_s": _none_if_nan(log.meta.get("driver", {}).get("yield_s")),
+    }
+
+
+def write_summary(log: RunLog, folder: str | Path) -> dict:
+    """Compute :func:`summarize` and write it atomically to ``folder/summary.json``."""
+    summary = summarize(log)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_atomic(folder / "summary.json", json.dumps(summary, indent=1) + "\n")
+    return summary

@@ -1,0 +1,45 @@
+"""From a scenario to a run: build the scenario's controller and simulate.
+
+The scenario layer sits above both the simulator and the controllers: the simulator knows
+only the controller protocol, and this is where a kind ("rti", "exact", "none") becomes a
+controller object.
+"""
+
+from __future__ import annotations
+
+from ..record.log import RunLog
+from ..sim.loop import simulate
+from .schema import CONTROLLER_KINDS, Scenario
+
+__all__ = ["build_controller", "run_scenario"]
+
+
+def build_controller(scenario: Scenario, kind: str | None = None):
+    """The controller for ``scenario``: ``kind`` (default the scenario's own), built with
+    the scenario's parameters. Raises ``ValueError`` for an unknown kind."""
+    kind = scenario.controller if kind is None else kind
+    if kind not in CONTROLLER_KINDS:
+        raise ValueError(f"unknown controller kind {kind!r}: expected one of "
+                         f"{', '.join(CONTROLLER_KINDS)}")
+    from ..control import make_controller  # lazily: loading a scenario needs no CasADi OCP
+
+    ctrl = make_controller(kind, vehicle=scenario.vehicle, steering=scenario.steering,
+                           mpc=scenario.mpc, safety=scenario.safety, road=scenario.road,
+                           idm=scenario.idm)
+    if not hasattr(ctrl, "kind"):
+        try:
+            ctrl.kind = kind
+        except AttributeError:
+            pass
+    return ctrl
+
+
+def run_scenario(scenario: Scenario, kind: str | None = None, controller=None) -> RunLog:
+    """Simulate ``scenario`` with ``controller``, or else one built for ``kind`` (default:
+    the scenario's controller kind). The log's meta records the kind."""
+    kind = scenario.controller if kind is None else kind
+    ctrl = build_controller(scenario, kind) if controller is None else controller
+    log = simulate(scenario, ctrl)
+    if controller is None:
+        log.meta["controller"] = kind
+    return log

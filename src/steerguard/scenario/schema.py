@@ -1,0 +1,283 @@
+"""Scenarios: a frozen :class:`Scenario` and its TOML schema, validated on load.
+
+Schema (units SI; every key not marked *required* is optional; unknown keys are errors)::
+
+    name = "paper"             # required, str
+    duration = 12.0            # required, s, > 0
+    description = "..."        # str
+    [road]                     # RoadParams: lane_width (m), lanes_left, lanes_right (int),
+                               #             curvature (1/m)
+    [ego]
+    speed = 10.6               # required, m/s, > 0
+    [driver]                   # DriverParams
+    maneuver = "lane-change"   # required: "lane-change" or "keep-lane"
+    direction = "left"         # "left" / "right"; required for a lane change
+    start = 2.0                # s; required for a lane change
+    duration = 5.0             # s; required for a lane change
+    behaviour = "compliant"    # "compliant" or "stiff"
+    # also: amplitude (rad), threshold (Nm), reaction_time (s), blend_time (s), stiff_gain,
+    # stiff_damping, lk_bandwidth (rad/s), lk_damping, align_comp
+    [[targets]]                # any number; TargetSpec
+    lane = 1                   # required, int, an existing lane relative to the EV's
+    gap = -48.2                # required, m, CoG to CoG at t = 0; negative = behind
+    speed = 20.0               # required, m/s, >= 0
+    desired_speed = 20.0       # m/s; defaults to speed
+    reacts = true              # bool
+    [controller]
+    kind = "rti"               # "rti", "exact" or "none"
+    # parameter overrides, each a table mapping to the dataclass's fields:
+    [vehicle] [steering] [idm] [mpc] [safety] [plant]
+
+Errors are :class:`ScenarioError` (a ``ValueError``) with the file, the key and what was
+expected, e.g. ``paper.toml: targets.0.lane = 2: expected an existing lane (-0 .. 1)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from ..params import (
+    IDMParams,
+    MPCParams,
+    RoadParams,
+    SafetyParams,
+    SteeringParams,
+    VehicleParams,
+)
+from ..road import has_lane
+from ..sim.driver import DriverParams
+from ..sim.plant import PlantParams
+from ..sim.traffic import TargetSpec
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "CONTROLLER_KINDS",
+    "scenario_from_dict",
+    "scenario_to_dict",
+    "read_scenario",
+]
+
+CONTROLLER_KINDS = ("rti", "exact", "none")
+
+# Parameter sections: TOML table name -> Scenario field / dataclass.
+_PARAM_SECTIONS: tuple[tuple[str, type], ...] = (
+    ("road", RoadParams),
+    ("vehicle", VehicleParams),
+    ("steering", SteeringParams),
+    ("idm", IDMParams),
+    ("mpc", MPCParams),
+    ("safety", SafetyParams),
+    ("plant", PlantParams),
+)
+
+
+class ScenarioError(ValueError):
+    """A scenario that does not follow the schema; the message names file, key, expectation."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop experiment: road, EV, driver, traffic, parameters, duration."""
+
+    name: str
+    """Scenario name."""
+    duration: float
+    """Simulated time [s]."""
+    ego_speed: float
+    """EV speed, held by the driver [m/s]."""
+    driver: DriverParams = field(default_factory=DriverParams)
+    """The simulated driver."""
+    targets: tuple[TargetSpec, ...] = ()
+    """Target vehicles at t = 0."""
+    controller: str = "rti"
+    """Controller kind: "rti", "exact" or "none"."""
+    road: RoadParams = field(default_factory=RoadParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    steering: SteeringParams = field(default_factory=SteeringParams)
+    idm: IDMParams = field(default_factory=IDMParams)
+    mpc: MPCParams = field(default_factory=MPCParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    plant: PlantParams = field(default_factory=PlantParams)
+    description: str = ""
+    """One line on what the scenario shows."""
+    source: str = ""
+    """Where it was loaded from (a path or "<dict>"); not part of the schema."""
+
+    def __post_init__(self) -> None:
+        src = self.source or "<scenario>"
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ScenarioError(f"{src}: duration = {self.duration!r}: expected a positive time")
+        if not (math.isfinite(self.ego_speed) and self.ego_speed > 0):
+            raise ScenarioError(f"{src}: ego.speed = {self.ego_speed!r}: expected a positive "
+                                "speed in m/s")
+        if self.controller not in CONTROLLER_KINDS:
+            raise ScenarioError(f"{src}: controller.kind = {self.controller!r}: expected one "
+                                f"of {CONTROLLER_KINDS}")
+        lo, hi = -self.road.lanes_right, self.road.lanes_left
+        for i, t in enumerate(self.targets):
+            if not has_lane(self.road, t.lane):
+                raise ScenarioError(f"{src}: targets.{i}.lane = {t.lane}: expected an existing "
+                                    f"lane, from {lo} to {hi} (see [road] lanes_left/right)")
+            if t.lane == 0 and abs(t.gap) < self.vehicle.length:
+                raise ScenarioError(f"{src}: targets.{i}.gap = {t.gap}: overlaps the EV; "
+                                    f"expected |gap| >= the car length {self.vehicle.length} m")
+            for j, o in enumerate(self.targets[:i]):
+                if o.lane == t.lane and abs(o.gap - t.gap) < self.vehicle.length:
+                    raise ScenarioError(f"{src}: targets.{i}.gap = {t.gap}: overlaps "
+                                        f"targets.{j}; expected at least a car length apart")
+        d = self.driver
+        if d.maneuver == "lane-change" and not has_lane(self.road, d.sign):
+            raise ScenarioError(f"{src}: driver.direction = {d.direction!r}: the road has no "
+                                f"lane there (lanes_left = {hi}, lanes_right = {-lo})")
+
+
+def _type_name(tp: Any) -> str:
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        tp, str(tp))
+
+
+def _coerce(src: str, key: str, value: Any, tp: Any) -> Any:
+    """Check ``value`` against the field type ``tp`` (float accepts integers)."""
+    args = typing.get_args(tp)
+    if args and type(None) in args:  # Optional[X]: TOML has no null, so it is just X
+        tp = next(a for a in args if a is not type(None))
+    ok = (isinstance(value, bool) if tp is bool else
+          isinstance(value, int) and not isinstance(value, bool) if tp is int else
+          isinstance(value, (int, float)) and not isinstance(value, bool) if tp is float else
+          isinstance(value, str) if tp is str else True)
+    if not ok:
+        raise ScenarioError(f"{src}: {key} = {value!r}: expected {_type_name(tp)}")
+    return float(value) if tp is float else value
+
+
+def _build(cls: type, table: Any, src: str, prefix: str, required: tuple[str, ...] = ()):
+    """Make dataclass ``cls`` from a TOML table, naming the key on any error."""
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{src}: {prefix} = {table!r}: expected a table")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in fields(cls)]
+    unknown = [k for k in table if k not in names]
+    if unknown:
+        raise ScenarioError(f"{src}: {prefix}.{unknown[0]}: unknown key; expected one of "
+                            f"{', '.join(names)}")
+    for r in required:
+        if r not in table:
+            raise ScenarioError(f"{src}: {prefix}.{r}: missing key")
+    kw = {k: _coerce(src, f"{prefix}.{k}", v, hints[k]) for k, v in table.items()}
+    try:
+        return cls(**kw)
+    except ScenarioError:
+        raise
+    except (ValueError, TypeError) as e:
+        # The dataclasses say "Cls.field = value: expected ..."; name the key instead.
+        msg = str(e)
+        for n in names:
+            if msg.startswith(f"{cls.__name__}.{n} "):
+                msg = f"{prefix}.{n}" + msg[len(cls.__name__) + 1 + len(n):]
+                break
+        raise ScenarioError(f"{src}: {msg}") from None
+
+
+_TOP = {"name", "duration", "description", "ego", "driver", "targets", "controller",
+        *(s for s, _ in _PARAM_SECTIONS)}
+
+
+def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
+    """Build and validate a :class:`Scenario` from a dict shaped like the TOML schema.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``source``, the (dotted) key and what was expected.
+    """
+    src = str(source)
+    if not isinstance(d, dict):
+        raise ScenarioError(f"{src}: expected a table at the top level")
+    unknown = [k for k in d if k not in _TOP]
+    if unknown:
+        raise ScenarioError(f"{src}: {unknown[0]}: unknown key; expected one of "
+                            f"{', '.join(sorted(_TOP))}")
+    for r in ("name", "duration", "ego"):
+        if r not in d:
+            raise ScenarioError(f"{src}: {r}: missing key" + (" (a table [ego] with speed)"
+                                                              if r == "ego" else ""))
+    name = _coerce(src, "name", d["name"], str)
+    duration = _coerce(src, "duration", d["duration"], float)
+    description = _coerce(src, "description", d.get("description", ""), str)
+
+    ego = d["ego"]
+    if not isinstance(ego, dict):
+        raise ScenarioError(f"{src}: ego = {ego!r}: expected a table")
+    if set(ego) - {"speed"}:
+        raise ScenarioError(f"{src}: ego.{sorted(set(ego) - {'speed'})[0]}: unknown key; "
+                            "expected speed")
+    if "speed" not in ego:
+        raise ScenarioError(f"{src}: ego.speed: missing key")
+    speed = _coerce(src, "ego.speed", ego["speed"], float)
+    if not speed > 0:
+        raise ScenarioError(f"{src}: ego.speed = {ego['speed']!r}: expected a positive speed "
+                            "in m/s")
+
+    drv = d.get("driver", {"maneuver": "keep-lane"})
+    required = ("maneuver",)
+    if isinstance(drv, dict) and drv.get("maneuver") == "lane-change":
+        required += ("direction", "start", "duration")
+    driver = _build(DriverParams, drv, src, "driver", required)
+
+    raw_targets = d.get("targets", [])
+    if not isinstance(raw_targets, list):
+        raise ScenarioError(f"{src}: targets: expected an array of tables [[targets]]")
+    targets = tuple(_build(TargetSpec, t, src, f"targets.{i}", ("lane", "gap", "speed"))
+                    for i, t in enumerate(raw_targets))
+
+    ctl = d.get("controller", {})
+    if not isinstance(ctl, dict) or set(ctl) - {"kind"}:
+        bad = sorted(set(ctl) - {"kind"})[0] if isinstance(ctl, dict) else ""
+        raise ScenarioError(f"{src}: controller{'.' + bad if bad else ''}: unknown key; "
+                            "expected a table with kind")
+    kind = _coerce(src, "controller.kind", ctl.get("kind", "rti"), str)
+
+    params = {sec: _build(cls, d.get(sec, {}), src, sec) for sec, cls in _PARAM_SECTIONS}
+    return Scenario(name=name, duration=duration, ego_speed=speed, driver=driver,
+                    targets=targets, controller=kind, description=description, source=src,
+                    **params)
+
+
+def _table(obj) -> dict:
+    return {k: v for k, v in dataclasses.asdict(obj).items() if v is not None}
+
+
+def scenario_to_dict(sc: Scenario) -> dict:
+    """The TOML-shaped dict of ``sc`` (every parameter written out); the inverse of
+    :func:`scenario_from_dict` up to ``source``."""
+    out: dict = {"name": sc.name, "duration": sc.duration}
+    if sc.description:
+        out["description"] = sc.description
+    out["ego"] = {"speed": sc.ego_speed}
+    out["driver"] = _table(sc.driver)
+    out["targets"] = [_table(t) for t in sc.targets]
+    out["controller"] = {"kind": sc.controller}
+    for sec, _ in _PARAM_SECTIONS:
+        out[sec] = _table(getattr(sc, sec))
+    return out
+
+
+def read_scenario(path: str | Path) -> Scenario:
+    """Load and validate one TOML scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read: {e.strerror or e}") from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    return scenario_from_dict(d, str(path))

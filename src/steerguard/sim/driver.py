@@ -1,0 +1,247 @@
+"""Simulated drivers (SPEC section 9): an intended wheel angle th_d(t) and the arms that
+follow it as an impedance.
+
+Intent
+    *keep-lane*: a lane-keeping feedback on e_y and e_psi toward the centre of the target
+    lane, plus the steady steering of the road's curvature (the driver knows his car).
+    *lane-change*: from ``start`` for ``duration`` an open-loop one-period sine of the wheel
+    angle (the inattentive driver of the paper), whose amplitude moves an unassisted car
+    exactly one lane over (:func:`calibrate_amplitude`); then the lane keeping toward the
+    new lane's centre, blended in over ``blend_time``.
+
+Behaviour
+    *compliant*: once the corrective torque he feels exceeds ``threshold``, after
+    ``reaction_time`` he gives up the manoeuvre and blends (over ``blend_time``) into
+    keeping the lane his car is in then. *stiff*: follows his intent to the end, with arms
+    ``stiff_gain`` times stiffer and ``stiff_damping`` times more damped.
+
+The arms (SPEC section 9) default to the complement of the plant's column in the
+controller's model: J_dr = J_eq - J_s, b_dr = b_eq - b_s, k_dr = k_eq, so the plant is the
+model (7) when th_d = 0.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import (
+    RoadParams,
+    SteeringParams,
+    VehicleParams,
+    _check,
+    _check_finite,
+    _nonnegative,
+    _positive,
+)
+from ..road import lane_of
+from ..state import X
+from .plant import ArmImpedance, Plant, PlantParams
+
+__all__ = ["DriverParams", "Driver", "arm_impedance", "calibrate_amplitude"]
+
+MANEUVERS = ("keep-lane", "lane-change")
+DIRECTIONS = ("left", "right")
+BEHAVIOURS = ("compliant", "stiff")
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """What the simulated driver intends and how he reacts."""
+
+    maneuver: str = "keep-lane"
+    """"keep-lane" or "lane-change"."""
+    direction: str = "left"
+    """Lane change "left" (to lane +1) or "right" (to lane -1)."""
+    start: float = 2.0
+    """Start of the lane change [s]."""
+    duration: float = 5.0
+    """Duration of the one-period sine of the lane change [s]."""
+    behaviour: str = "compliant"
+    """"compliant" (yields to the corrective torque) or "stiff" (keeps his intent)."""
+    amplitude: float | None = None
+    """Amplitude of the sine [rad] of wheel angle; None: calibrated so that an unassisted
+    car ends the manoeuvre one lane over."""
+    threshold: float = 0.3
+    """Corrective torque a compliant driver notices [Nm]."""
+    reaction_time: float = 0.3
+    """Time from noticing the torque to giving up the manoeuvre [s]."""
+    blend_time: float = 0.5
+    """Time over which the intent blends into lane keeping [s]."""
+    stiff_gain: float = 3.0
+    """Arm stiffness of a stiff driver, as a multiple of k_eq [-]."""
+    stiff_damping: float = 2.0
+    """Arm damping of a stiff driver, as a multiple of b_eq - b_s [-]."""
+    lk_bandwidth: float = 0.8
+    """Natural frequency of the lane-keeping loop on e_y [rad/s]."""
+    lk_damping: float = 0.9
+    """Damping ratio of the lane-keeping loop [-]."""
+    align_comp: float = 1.0
+    """Share of the aligning torque the driver compensates [-] (1: the model's assumption
+    tau_d,str = tau_r)."""
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _check(self, "maneuver", self.maneuver in MANEUVERS, f"one of {MANEUVERS}")
+        _check(self, "direction", self.direction in DIRECTIONS, f"one of {DIRECTIONS}")
+        _check(self, "behaviour", self.behaviour in BEHAVIOURS, f"one of {BEHAVIOURS}")
+        _nonnegative(self, "start", "threshold", "reaction_time", "blend_time", "align_comp")
+        _positive(self, "duration", "stiff_gain", "stiff_damping", "lk_bandwidth",
+                  "lk_damping")
+        if self.amplitude is not None:
+            _check(self, "amplitude", isinstance(self.amplitude, (int, float))
+                   and math.isfinite(self.amplitude) and 0 <= self.amplitude < 3,
+                   "a wheel angle from 0 to 3 rad")
+
+    @property
+    def sign(self) -> int:
+        """+1 for a lane change to the left, -1 to the right."""
+        return 1 if self.direction == "left" else -1
+
+
+def arm_impedance(dp: DriverParams, steering: SteeringParams, pp: PlantParams) -> ArmImpedance:
+    """The driver's arms: the complement of the plant's column in (7), stiffened for a stiff
+    driver. Raises ``ValueError`` if the plant's column alone exceeds the model's J_eq/b_eq."""
+    if pp.J_s >= steering.J_eq:
+        raise ValueError(f"PlantParams.J_s = {pp.J_s}: expected less than "
+                         f"SteeringParams.J_eq = {steering.J_eq} (the arms add the rest)")
+    if pp.b_s > steering.b_eq:
+        raise ValueError(f"PlantParams.b_s = {pp.b_s}: expected at most "
+                         f"SteeringParams.b_eq = {steering.b_eq}")
+    k, b = steering.k_eq, steering.b_eq - pp.b_s
+    if dp.behaviour == "stiff":
+        k, b = k * dp.stiff_gain, b * dp.stiff_damping
+    return ArmImpedance(k=k, b=b, J=steering.J_eq - pp.J_s, comp=dp.align_comp)
+
+
+class Driver:
+    """One simulated driver, stepped at the plant's fine step.
+
+    Parameters
+    ----------
+    params : DriverParams
+    vehicle, steering : the car he drives (for his lane-keeping gains)
+    road : RoadParams
+    speed : the speed he holds [m/s]
+    theta_ff : wheel angle [rad] that holds the car on the road's curvature
+    amplitude : amplitude of the lane-change sine [rad] (already calibrated)
+    """
+
+    def __init__(self, params: DriverParams, vehicle: VehicleParams, steering: SteeringParams,
+                 road: RoadParams, speed: float, theta_ff: float, amplitude: float) -> None:
+        self.params, self.road = params, road
+        self.amplitude = amplitude
+        self.theta_ff = theta_ff
+        L = vehicle.lf + vehicle.lr
+        # Understeer gradient [rad s^2/m] for two tyres per axle; the lateral acceleration
+        # per wheel angle is vx^2 / ((L + K vx^2) i_s).
+        K = vehicle.m / L * (vehicle.lr / (2 * vehicle.Cf) - vehicle.lf / (2 * vehicle.Cr))
+        self._g = steering.ratio * (L + K * speed**2) / max(speed, 0.1) ** 2
+        self._w2 = params.lk_bandwidth**2
+        self._2zw = 2.0 * params.lk_damping * params.lk_bandwidth
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start of a run."""
+        p = self.params
+        self.target_lane = 0
+        self.t_felt: float | None = None
+        self.t_yield: float | None = None
+        self.blend_from: float | None = None if p.maneuver == "lane-change" else -math.inf
+        self._last = None
+
+    def lane_keeping(self, x: np.ndarray, lane: int) -> float:
+        """Wheel angle [rad] that steers toward the centre of ``lane``: a second-order loop
+        on e_y (natural frequency lk_bandwidth, damping lk_damping)."""
+        e = x[X.EY] - lane * self.road.lane_width
+        e_dot = x[X.VX] * math.sin(x[X.EPSI]) + x[X.VY] * math.cos(x[X.EPSI])  # (1e)
+        return self.theta_ff - self._g * (self._w2 * e + self._2zw * e_dot)
+
+    def sine(self, t: float) -> float:
+        """The open-loop lane-change intent at time ``t`` [s], added to theta_ff [rad]."""
+        p = self.params
+        tau = t - p.start
+        if p.maneuver != "lane-change" or tau < 0.0 or tau > p.duration:
+            return 0.0
+        return p.sign * self.amplitude * math.sin(2.0 * math.pi * tau / p.duration)
+
+    def intent(self, t: float, x: np.ndarray, tau_c: float, dt: float) -> tuple[float, float]:
+        """Intended wheel angle th_d [rad] and its rate [rad/s] for the step from ``t`` [s].
+
+        Parameters
+        ----------
+        t : time [s]
+        x : the car's state as the driver perceives it
+        tau_c : corrective torque he feels on the wheel [Nm]
+        dt : step [s] (for the rate, a backward difference)
+        """
+        p = self.params
+        if p.maneuver == "lane-change" and self.blend_from is None:
+            end = p.start + p.duration
+            if p.behaviour == "compliant" and t >= p.start:
+                if self.t_felt is None and abs(tau_c) > p.threshold:
+                    self.t_felt = t
+                if self.t_felt is not None and t >= self.t_felt + p.reaction_time:
+                    # Gives up: keeps the lane his car is in now.
+                    self.t_yield = t
+                    self.target_lane = lane_of(self.road, x[X.EY])
+                    self.blend_from = t
+            if self.blend_from is None and t >= end:
+                self.target_lane = p.sign
+                self.blend_from = end
+        if self.blend_from is None:  # manoeuvre not started or running
+            th_d = self.theta_ff + self.sine(t)
+            if t < p.start:
+                th_d = self.lane_keeping(x, 0)
+        else:
+            w = 1.0 if p.blend_time <= 0 else min(1.0, (t - self.blend_from) / p.blend_time)
+            th_lk = self.lane_keeping(x, self.target_lane)
+            th_d = th_lk if w >= 1.0 else w * th_lk + (1 - w) * (self.theta_ff + self.sine(t))
+        rate = 0.0 if self._last is None else (th_d - self._last) / dt
+        self._last = th_d
+        return th_d, rate
+
+
+@functools.lru_cache(maxsize=128)
+def calibrate_amplitude(params: DriverParams, vehicle: VehicleParams, steering: SteeringParams,
+                        plant: PlantParams, road: RoadParams, speed: float) -> float:
+    """Amplitude [rad] of the lane-change sine that moves an unassisted car (no corrective
+    torque, the driver's own arms) exactly one lane over by the end of the manoeuvre.
+
+    A few secant steps on the plant itself (e_y at the end is nearly linear in the
+    amplitude); cached per set of parameters. On a curved road the car starts in steady
+    cornering.
+    """
+    pl = Plant(vehicle, steering, plant)
+    x0, tau_r = pl.steady_state(speed, road.curvature)
+    arm = arm_impedance(params, steering, plant)
+    theta_ff = x0[X.THETA] + (1.0 - arm.comp) * tau_r / arm.k
+    pv = pl.arm_vector(arm, road.curvature)
+    n = int(round(params.duration / plant.dt))
+    target = params.sign * road.lane_width
+
+    def ey_end(a: float) -> float:
+        d = Driver(params, vehicle, steering, road, speed, theta_ff, a)
+        x = x0.copy()
+        for k in range(n):
+            th_d, rate = d.intent(params.start + k * plant.dt, x, 0.0, plant.dt)
+            x = pl.step(x, 0.0, th_d, rate, pv)[0]
+        return float(x[X.EY])
+
+    # Kinematic first guess: e_y(T) = vx^2 A T^2 / (2 pi L i_s).
+    L = vehicle.lf + vehicle.lr
+    a0 = abs(target) * 2 * math.pi * L * steering.ratio / (speed**2 * params.duration**2)
+    a1 = 1.2 * a0
+    f0, f1 = ey_end(a0) - target, ey_end(a1) - target
+    for _ in range(6):
+        if abs(f1) < 1e-4 or f1 == f0:
+            break
+        a0, a1, f0 = a1, a1 - f1 * (a1 - a0) / (f1 - f0), f1
+        f1 = ey_end(a1) - target
+    if not (math.isfinite(a1) and 0 < a1 < 3):
+        raise ValueError(f"cannot calibrate a lane change at {speed} m/s over "
+                         f"{params.duration} s (amplitude {a1} rad)")
+    return float(a1)

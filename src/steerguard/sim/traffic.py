@@ -1,0 +1,122 @@
+"""Target vehicles (TVs) driven by the IDM (SPEC section 4) on a road with lanes to both
+sides, numbered relative to the EV's starting lane (SPEC section 9).
+
+Each TV drives at its lane centre (e_y = lane * lane_width) and follows the IDM behind its
+preceding vehicle in its lane. The EV becomes a reacting TV's preceding vehicle once the
+EV's body enters that TV's lane ahead of it. Positions ``s`` are arc lengths along the
+EV's starting-lane centre line, like the EV's own ``s``; on a curved road a TV in lane j
+covers that line at v / (1 - kappa e_y) (the factor of (1f)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..models.idm import idm_accel, preceding
+from ..params import IDMParams, RoadParams, VehicleParams, _check, _check_finite
+from ..road import body_lanes
+
+__all__ = ["TargetSpec", "Traffic"]
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """One target vehicle at t = 0."""
+
+    lane: int
+    """Lane relative to the EV's starting lane (+1 left, -1 right) [-]."""
+    gap: float
+    """Arc-length offset of its CoG from the EV's CoG at t = 0 [m]; negative: behind."""
+    speed: float
+    """Initial speed [m/s]."""
+    desired_speed: float | None = None
+    """IDM desired speed v_des [m/s]; None: its initial speed."""
+    reacts: bool = True
+    """Whether it brakes for the EV once the EV is ahead of it in its lane."""
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _check(self, "lane", isinstance(self.lane, int) and not isinstance(self.lane, bool),
+               "an integer")
+        _check(self, "speed", self.speed >= 0, "a speed >= 0")
+        if self.desired_speed is not None:
+            _check(self, "desired_speed", math.isfinite(self.desired_speed)
+                   and self.desired_speed > 0, "a positive speed")
+
+    @property
+    def v_des(self) -> float:
+        """Desired speed [m/s] (at least 0.1, so the IDM is defined at standstill)."""
+        return max(self.speed if self.desired_speed is None else self.desired_speed, 0.1)
+
+
+class Traffic:
+    """All TVs, stepped at the fine step by semi-implicit Euler.
+
+    Parameters
+    ----------
+    targets : the TVs at t = 0
+    road, vehicle, idm : road, car size (every car's) and IDM parameters
+    ev_s0 : the EV's arc length at t = 0 [m]
+    """
+
+    def __init__(self, targets: tuple[TargetSpec, ...], road: RoadParams,
+                 vehicle: VehicleParams, idm: IDMParams, ev_s0: float = 0.0) -> None:
+        self.specs = tuple(targets)
+        self.road, self.vehicle, self.idm = road, vehicle, idm
+        n = len(self.specs)
+        self.lane = np.array([t.lane for t in self.specs], dtype=int)
+        self.ey = self.lane * road.lane_width
+        self.v_des = np.array([t.v_des for t in self.specs], dtype=float)
+        self.reacts = np.array([t.reacts for t in self.specs], dtype=bool)
+        # ds/dt of the reference line per unit speed, (1f) at e_psi = 0.
+        self._sfac = 1.0 / (1.0 - road.curvature * self.ey) if n else np.zeros(0)
+        self._lanes = [(int(ln), np.flatnonzero(self.lane == ln)) for ln in np.unique(self.lane)]
+        self._s0 = np.array([ev_s0 + t.gap for t in self.specs], dtype=float)
+        self._v0 = np.array([t.speed for t in self.specs], dtype=float)
+        self.reset()
+
+    @property
+    def n(self) -> int:
+        """Number of TVs."""
+        return len(self.specs)
+
+    def reset(self) -> None:
+        """Back to the initial positions and speeds."""
+        self.s = self._s0.copy()
+        self.v = self._v0.copy()
+
+    def accelerations(self, ev_s: float, ev_ey: float, ev_v: float) -> np.ndarray:
+        """IDM acceleration of every TV [m/s^2] given the EV's arc length [m], lateral
+        offset [m] and speed along the road [m/s]."""
+        n = self.n
+        gap = np.full(n, np.inf)
+        v_lead = self.v.copy()
+        ev_lanes = body_lanes(self.road, self.vehicle, ev_ey)
+        for lane, idx in self._lanes:
+            s, v = self.s[idx], self.v[idx]
+            if len(idx) == 1 and lane not in ev_lanes:
+                continue  # alone in its lane: free road
+            lead, g = preceding(s, self.vehicle.length)
+            for k, j in enumerate(idx):
+                if lead[k] >= 0:
+                    gap[j], v_lead[j] = g[k], v[lead[k]]
+            if lane in ev_lanes:
+                # The EV's body is in this lane: it leads a reacting TV behind it, if it is
+                # closer than that TV's current leader.
+                g_ev = ev_s - s - self.vehicle.length
+                closer = self.reacts[idx] & (ev_s > s) & (g_ev < gap[idx])
+                j = idx[closer]
+                gap[j] = g_ev[closer]
+                v_lead[j] = ev_v
+        return idm_accel(self.v, self.v_des, gap, v_lead, self.idm)  # (8a), capped at b_max
+
+    def step(self, dt: float, ev_s: float, ev_ey: float, ev_v: float) -> None:
+        """Advance all TVs by ``dt`` [s] (see :meth:`accelerations` for the EV's data)."""
+        if self.n == 0:
+            return
+        a = self.accelerations(ev_s, ev_ey, ev_v)
+        self.v = np.maximum(self.v + dt * a, 0.0)
+        self.s = self.s + dt * self.v * self._sfac
