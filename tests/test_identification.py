@@ -1,0 +1,233 @@
+"""Online identification of J_eq, b_eq, k_eq (issue 6, item 1) on synthetic EPS data.
+
+The data come from the plant of SPEC section 9 (column plus driver arms around an intent
+th_d, the driver compensating the aligning torque), integrated by RK4 at 1 ms and
+sampled at 100 Hz with measurement noise, driven by the paper's corrective-torque
+episode: a ramp at 5 Nm/s to -3.4 Nm from t = 3.2 s, held 1 s, ramped back (Fig. 5).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from steerguard.control.identification import (
+    IdentificationParams,
+    SteeringEstimate,
+    SteeringIdentifier,
+    equivalent_from_plant,
+)
+from steerguard.params import SteeringParams
+
+PAPER = np.array([0.5, 2.5, 6.25])  # Table 3: J_eq, b_eq, k_eq
+CASES = {
+    "all +40%": PAPER * 1.4,
+    "all -35%": PAPER * 0.65,
+    "mixed +40/-30/+35%": PAPER * np.array([1.4, 0.7, 1.35]),
+    "mixed -40/+32/-33%": PAPER * np.array([0.6, 1.32, 0.67]),
+}
+
+
+def paper_torque(t: float, t0: float = 3.2, peak: float = -3.4, rate: float = 5.0,
+                 hold: float = 1.0) -> float:
+    """The paper's corrective-torque episode [Nm] at time t [s] (Fig. 5)."""
+    tr = abs(peak) / rate
+    s = math.copysign(1.0, peak)
+    if t < t0:
+        return 0.0
+    if t < t0 + tr:
+        return s * rate * (t - t0)
+    if t < t0 + tr + hold:
+        return peak
+    if t < t0 + 2 * tr + hold:
+        return peak - s * rate * (t - t0 - tr - hold)
+    return 0.0
+
+
+def lane_change(t: float, amp: float = 0.1, t0: float = 0.5, period: float = 2.5):
+    """Sine-shaped intent th_d [rad] and its rate [rad/s], over before the intervention."""
+    if t0 <= t <= t0 + period:
+        w = 2 * math.pi / period
+        return amp * math.sin(w * (t - t0)), amp * w * math.cos(w * (t - t0))
+    return 0.0, 0.0
+
+
+def simulate(eq, torque=paper_torque, intent=lambda t: (0.0, 0.0), T=20.0, noise=(0.002, 0.01),
+             seed=0, zoh=0.0, h=1e-3, every=10):
+    """Sampled measurements ``(t, th, th', tau_c, tau_d)`` of the column + arms plant.
+
+    ``eq`` are the true equivalent parameters; the plant splits them into column and
+    arms (30 % of J and 20 % of b in the column, all of k in the arms). ``zoh`` > 0 holds
+    the torque piecewise constant over that period [s], as the MPC's moves are.
+    """
+    J, b, k = eq
+    J_s, b_s = 0.3 * J, 0.2 * b
+    J_dr, b_dr, k_dr = J - J_s, b - b_s, k
+    rng = np.random.default_rng(seed)
+
+    def tau(t):
+        return torque(math.floor(t / zoh + 1e-9) * zoh if zoh else t)
+
+    def acc(t, x):
+        th_d, th_d_dot = intent(t)
+        return (tau(t) + k_dr * th_d + b_dr * th_d_dot - b * x[1] - k * x[0]) / J
+
+    def f(t, x):
+        return np.array([x[1], acc(t, x)])
+
+    x = np.zeros(2)
+    rows = []
+    for i in range(int(round(T / h)) + 1):
+        t = i * h
+        if i % every == 0:
+            th_d, th_d_dot = intent(t)
+            tau_r = 1.5 * x[0]  # some aligning torque; the driver compensates it
+            tau_d = k_dr * (th_d - x[0]) + b_dr * (th_d_dot - x[1]) - J_dr * acc(t, x) + tau_r
+            rows.append((t, x[0] + noise[0] * rng.standard_normal(),
+                         x[1] + noise[1] * rng.standard_normal(), tau(t), tau_d))
+        k1 = f(t, x)
+        k2 = f(t + h / 2, x + h / 2 * k1)
+        k3 = f(t + h / 2, x + h / 2 * k2)
+        k4 = f(t + h, x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return np.array(rows)
+
+
+def run(data, params=None, trace=False):
+    ident = SteeringIdentifier(params or IdentificationParams())
+    history = []
+    for row in data:
+        ident.update(*row)
+        if trace:
+            history.append(ident.estimate)
+    return ident, history
+
+
+def rel_err(est: SteeringEstimate, truth) -> np.ndarray:
+    return np.array([est.J_eq, est.b_eq, est.k_eq]) / np.asarray(truth) - 1.0
+
+
+@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("with_lane_change", [False, True])
+def test_converges_within_10_percent_and_stays_bounded(name, with_lane_change):
+    truth = CASES[name]
+    assert np.all(np.abs(truth / PAPER - 1.0) >= 0.3 - 1e-9)
+    intent = lane_change if with_lane_change else (lambda t: (0.0, 0.0))
+    params = IdentificationParams()
+    data = simulate(truth, intent=intent, seed=1)
+    ident, history = run(data, params, trace=True)
+    est = ident.estimate
+    assert est.confident
+    assert np.all(np.abs(rel_err(est, truth)) < 0.10), (name, est)
+    # Every estimate the controller could have read stays within the bounds.
+    values = np.array([[e.J_eq, e.b_eq, e.k_eq] for e in history])
+    assert np.all(values >= params.lower - 1e-12) and np.all(values <= params.upper + 1e-12)
+    # Before the intervention nothing is learned, whatever the driver does.
+    before = [e for row, e in zip(data, history, strict=True) if row[0] < 3.2]
+    assert all(e.n_informative == 0 and np.allclose(
+        [e.J_eq, e.b_eq, e.k_eq], PAPER) for e in before)
+
+
+def test_piecewise_constant_moves_and_a_steady_offcentre_intent():
+    # The MPC's moves are held 0.1 s; the driver holds 0.05 rad (a curve) throughout.
+    truth = CASES["mixed +40/-30/+35%"]
+    ident, _ = run(simulate(truth, zoh=0.1, intent=lambda t: (0.05, 0.0), seed=2))
+    assert np.all(np.abs(rel_err(ident.estimate, truth)) < 0.10)
+    assert ident.driver_offset == pytest.approx(truth[2] * 0.05, rel=0.15)
+
+
+def test_without_offset_a_steady_intent_biases_the_fit():
+    # Why offset_std defaults to on: leaving it out, a steady intent is read as stiffness.
+    truth = CASES["all +40%"]
+    data = simulate(truth, intent=lambda t: (0.05, 0.0), seed=2)
+    ident, _ = run(data, IdentificationParams(offset_std=0.0))
+    assert np.abs(ident.raw / truth - 1.0).max() > 0.10
+
+
+@pytest.mark.parametrize("case", ["no torque, straight", "no torque, lane change",
+                                  "noise only", "small short torque"])
+def test_poor_data_keeps_the_prior(case):
+    truth = CASES["all +40%"]
+    if case == "no torque, straight":
+        data = simulate(truth, torque=lambda t: 0.0)
+    elif case == "no torque, lane change":
+        data = simulate(truth, torque=lambda t: 0.0, intent=lane_change)
+    elif case == "noise only":
+        data = simulate(truth, torque=lambda t: 0.0, noise=(0.01, 0.05))
+    else:  # 0.4 Nm for 0.3 s: above the torque threshold, too little information
+        data = simulate(truth, torque=lambda t: -0.4 if 3.0 <= t < 3.3 else 0.0)
+    ident, history = run(data, trace=True)
+    est = ident.estimate
+    assert not est.confident
+    for e in history:
+        assert np.allclose([e.J_eq, e.b_eq, e.k_eq], PAPER, rtol=0.02)
+    if case != "small short torque":
+        assert est.n_informative == 0
+
+
+def test_estimate_changes_smoothly():
+    # The output filter: between two measurements the model moves by a small fraction.
+    truth = CASES["all -35%"]
+    _, history = run(simulate(truth, seed=3), trace=True)
+    values = np.array([[e.J_eq, e.b_eq, e.k_eq] for e in history])
+    step = np.abs(np.diff(values, axis=0)) / PAPER
+    dt, T_out = 0.01, IdentificationParams().output_time
+    assert step.max() <= 2 * IdentificationParams().bound_rel * (1 - math.exp(-dt / T_out)) + 1e-12
+
+
+def test_reset_returns_to_the_prior():
+    ident, _ = run(simulate(CASES["all +40%"], T=6.0))
+    assert ident.estimate.n_informative > 0
+    ident.reset()
+    e = ident.estimate
+    assert (e.J_eq, e.b_eq, e.k_eq, e.confident, e.n_informative) == (0.5, 2.5, 6.25, False, 0)
+
+
+def test_gap_and_bad_samples_do_not_break_it():
+    truth = CASES["all -35%"]
+    data = simulate(truth, seed=4)
+    ident = SteeringIdentifier()
+    for i, row in enumerate(data):
+        if 380 <= i < 400:
+            continue  # a 0.2 s gap in the middle of the intervention
+        if i == 420:
+            ident.update(row[0], float("nan"), row[2], row[3], row[4])
+            continue
+        ident.update(*row)
+    assert np.all(np.abs(rel_err(ident.estimate, truth)) < 0.10)
+
+
+def test_probe_is_off_by_default_and_capped():
+    ident = SteeringIdentifier()
+    assert all(ident.probe_torque(t) == 0.0 for t in np.linspace(0, 5, 11))
+    probe = SteeringIdentifier(IdentificationParams(probe_amplitude=0.2))
+    assert max(abs(probe.probe_torque(t)) for t in np.linspace(0, 5, 501)) <= 0.2 + 1e-12
+    with pytest.raises(ValueError, match="probe_amplitude"):
+        IdentificationParams(probe_amplitude=0.3)
+
+
+@pytest.mark.parametrize("field, value", [
+    ("forgetting", 1.2), ("forgetting", 0.0), ("bound_rel", 1.0), ("J_eq_prior", -1.0),
+    ("tau_c_min", -0.1), ("filter_time", 0.0), ("output_time", float("nan")),
+    ("highpass_time", 0.05),
+])
+def test_params_validation_names_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        IdentificationParams(**{field: value})
+
+
+def test_bounds_and_helpers():
+    p = IdentificationParams()
+    np.testing.assert_allclose(p.lower, PAPER * 0.5)
+    np.testing.assert_allclose(p.upper, PAPER * 1.5)
+    q = IdentificationParams.from_steering(SteeringParams(J_eq=0.6))
+    assert q.J_eq_prior == 0.6 and q.k_eq_prior == 6.25
+    assert equivalent_from_plant(0.1, 0.5, 0.4, 2.0, 6.25) == pytest.approx((0.5, 2.5, 6.25))
+    est = SteeringEstimate(0.7, 3.0, 8.0, True, 10)
+    assert est.as_dict() == {"J_eq": 0.7, "b_eq": 3.0, "k_eq": 8.0}
+    sp = est.as_steering(SteeringParams(ratio=15.0))
+    assert (sp.J_eq, sp.b_eq, sp.k_eq, sp.ratio) == (0.7, 3.0, 8.0, 15.0)
+    assert dataclasses.is_dataclass(p)
