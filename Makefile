@@ -17,8 +17,18 @@ $(STAMP): $(BIN)/python pyproject.toml
 demo: $(STAMP)
 	$(BIN)/steerguard demo --out out
 
+GUARD_COV := COVERAGE_FILE=out/.coverage.guard $(BIN)/python -m coverage
+GUARD_SRC := */control/guard.py,*/control/validation.py,*/control/guarded.py
+
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+	@# Issue 5: 100% line coverage of the safety monitor and measurement validation, on
+	@# their own tests. A path as source: a dotted --cov=pkg.mod makes numpy 2.4 import
+	@# twice and fail (coveragepy#1925).
+	@mkdir -p out
+	$(GUARD_COV) run --source=src/steerguard/control -m pytest -q -p no:cacheprovider \
+		tests/test_guard.py tests/test_validation.py tests/test_guarded.py
+	$(GUARD_COV) report --fail-under=100 --show-missing --include='$(GUARD_SRC)'
 
 bench: $(STAMP)
 	$(BIN)/steerguard bench solver --json out/bench/solver.json

@@ -1,0 +1,362 @@
+"""Measurement validation in front of the controller.
+
+:meth:`MeasurementValidator.check` looks at every :class:`~steerguard.state.Observation`
+before the controller sees it and returns a cleaned observation (or none) with an
+action and a diagnostic record per finding. It never raises: whatever arrives, the
+control loop gets a defined answer. Only the constructor of :class:`ValidationParams`
+raises (``ValueError`` naming the field).
+
+Defined behaviour per fault (the overall ``action`` is the most severe one found):
+
+=================================================  ===============  ==================
+fault                                              code             action
+=================================================  ===============  ==================
+``t`` NaN/inf                                      time-nonfinite   reject
+``t`` earlier than the last accepted time          time-backwards   reject
+``t`` equal to the last accepted time              time-repeat      reject
+EV state wrong shape / not numeric                 state-shape      hold, then fade-out
+EV state or ``kappa`` NaN/inf                      nonfinite        hold, then fade-out
+EV state or ``kappa`` out of physical range        out-of-range     hold, then fade-out
+no valid EV state for longer than ``hold_time``    hold-expired     fade-out
+driver torque ``tau_d`` NaN/inf/out of range       nonfinite / ...  fade-out
+``active`` not a bool                              bad-type         fade-out
+``tau_applied`` inf or out of range (NaN is fine)  nonfinite / ...  ignore-field
+``targets`` not iterable                           bad-type         ignore-tv
+TV with a bad field, out of range, or stale        see below        ignore-tv (+coast)
+TV seen before, missing or bad now, still fresh    tv-missing       coast-tv
+TV missing for longer than ``tv_max_age``          tv-lost          ignore-tv
+any unexpected error inside the validator          internal-error   fade-out
+=================================================  ===============  ==================
+
+*reject*: the observation is discarded (``obs`` is None) and the validator's memory is
+untouched; *hold*: the last valid EV state is reused (its ``s`` advanced at constant
+speed, as the SPEC's prediction does) for at most ``hold_time``; *fade-out*: ``obs`` is
+None and the caller ramps the torque to zero (ISO 11270: on failure, fade out and tell the
+driver); *ignore-tv*: that TV measurement is dropped; *coast-tv*: the track's last good
+measurement is predicted at constant speed, with its age growing, until it exceeds
+``tv_max_age`` -- a TV briefly lost by the sensor is not a TV that went away, and
+forgetting it would drop the protection exactly when a dropout happens.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..params import _check, _check_finite, _nonnegative, _positive
+from ..state import NX, STATE_FIELDS, Observation, TargetObservation, X
+
+__all__ = [
+    "ACTIONS",
+    "ValidationParams",
+    "Diagnostic",
+    "ValidationResult",
+    "MeasurementValidator",
+]
+
+ACTIONS = ("ok", "ignore-field", "coast-tv", "ignore-tv", "hold", "fade-out", "reject")
+"""Actions from the least to the most severe."""
+_SEVERITY = {a: i for i, a in enumerate(ACTIONS)}
+
+
+@dataclass(frozen=True)
+class ValidationParams:
+    """Physical ranges and time limits of :class:`MeasurementValidator`.
+
+    Ranges are deliberately wide: they catch sensor faults (a wrong unit, a flipped sign
+    bit, a saturated channel), not unusual driving.
+    """
+
+    vx_min: float = 0.0
+    """Lowest plausible longitudinal speed [m/s] (no reversing in this function)."""
+    vx_max: float = 70.0
+    """Highest plausible longitudinal speed [m/s] (252 km/h)."""
+    vy_max: float = 10.0
+    """Largest plausible |lateral speed| [m/s]."""
+    r_max: float = 2.0
+    """Largest plausible |yaw rate| [rad/s]."""
+    epsi_max: float = 0.5
+    """Largest plausible |heading error| to the lane [rad] (about 29 deg)."""
+    ey_max: float = 10.0
+    """Largest plausible |lateral offset| from the starting lane's centre [m] (about
+    three lanes)."""
+    theta_max: float = 10.0
+    """Largest plausible |steering-wheel angle| [rad] (lock is about 7.5 rad)."""
+    theta_dot_max: float = 30.0
+    """Largest plausible |steering-wheel rate| [rad/s] (humans reach about 15)."""
+    kappa_max: float = 0.05
+    """Largest plausible |road curvature| [1/m] (20 m radius)."""
+    tau_d_max: float = 20.0
+    """Largest plausible |driver torque| from the torque sensor [Nm]."""
+    tau_applied_max: float = 10.0
+    """Largest plausible |applied corrective torque| reported by the EPS [Nm]."""
+    tv_v_max: float = 70.0
+    """Highest plausible TV speed [m/s] (TVs drive forward: the lowest is 0)."""
+    tv_range: float = 250.0
+    """Largest plausible |s_tv - s_ev| [m] (beyond any radar's range)."""
+    tv_lane_max: int = 5
+    """Largest plausible |lane| of a TV, relative to the starting lane [-]."""
+    tv_max_age: float = 0.5
+    """Oldest TV measurement used, also the longest a missing TV is coasted [s]."""
+    hold_time: float = 0.3
+    """Longest the last valid EV state is held when the current one is invalid [s]."""
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _nonnegative(self, "vx_min", "hold_time", "tv_max_age")
+        _positive(self, "vy_max", "r_max", "epsi_max", "ey_max", "theta_max",
+                  "theta_dot_max", "kappa_max", "tau_d_max", "tau_applied_max", "tv_v_max",
+                  "tv_range")
+        _check(self, "vx_max", self.vx_max > self.vx_min, "> vx_min")
+        _check(self, "tv_lane_max", isinstance(self.tv_lane_max, int)
+               and not isinstance(self.tv_lane_max, bool) and self.tv_lane_max >= 0,
+               "an integer >= 0")
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper plausible value of each state component, laid out as X."""
+        inf = math.inf
+        lo = np.full(NX, -inf)
+        hi = np.full(NX, inf)
+        lo[X.VX], hi[X.VX] = self.vx_min, self.vx_max
+        for i, b in ((X.VY, self.vy_max), (X.R, self.r_max), (X.EPSI, self.epsi_max),
+                     (X.EY, self.ey_max), (X.THETA, self.theta_max),
+                     (X.THETA_DOT, self.theta_dot_max)):
+            lo[i], hi[i] = -b, b
+        return lo, hi  # s: any finite value
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    """One finding of the validator."""
+
+    code: str
+    """What is wrong: "time-nonfinite", "nonfinite", "out-of-range", "tv-stale", ... ."""
+    field: str
+    """Which field, e.g. "state.ey", "kappa", "targets[3].s" ("" for the whole record)."""
+    value: object
+    """The offending value as received (or the age / elapsed time it refers to)."""
+    action: str
+    """What was done about it (one of ACTIONS)."""
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """The outcome of :meth:`MeasurementValidator.check`."""
+
+    obs: Observation | None
+    """Cleaned observation for the controller, or None: do not step the controller, ramp
+    the torque to zero ("fade-out") or skip this sample ("reject")."""
+    action: str
+    """The most severe action taken (one of ACTIONS); "ok" when nothing was found."""
+    diagnostics: tuple[Diagnostic, ...] = ()
+    """One record per finding."""
+
+    @property
+    def ok(self) -> bool:
+        """Whether the observation passed unchanged."""
+        return self.action == "ok"
+
+
+def _float(x) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _range_code(x: float, lo: float, hi: float) -> str | None:
+    """None when ``lo <= x <= hi``, else the diagnostic code."""
+    if not math.isfinite(x):
+        return "nonfinite"
+    if not lo <= x <= hi:
+        return "out-of-range"
+    return None
+
+
+class MeasurementValidator:
+    """Check each observation before the controller sees it (see the module's table).
+
+    Parameters
+    ----------
+    params : ValidationParams
+        Ranges and time limits.
+    """
+
+    def __init__(self, params: ValidationParams = ValidationParams()) -> None:
+        self.params = params
+        self._lo, self._hi = params.state_bounds()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last time, the last valid EV state and all TV tracks (a new run)."""
+        self._t: float | None = None  # last accepted time [s]
+        self._ego: tuple[float, np.ndarray, float] | None = None  # (t, state, kappa)
+        self._tracks: dict[int, tuple[float, TargetObservation]] = {}  # id -> (t, last good)
+
+    def check(self, obs: Observation) -> ValidationResult:
+        """Validate one observation.
+
+        Parameters
+        ----------
+        obs : Observation
+            The raw measurement. Anything else is tolerated too (and rejected).
+
+        Returns
+        -------
+        ValidationResult
+            The cleaned observation or None, the action and the diagnostics. Never raises.
+        """
+        try:
+            return self._check(obs)
+        except Exception as e:  # never let a validator bug stop the control loop
+            d = Diagnostic("internal-error", "", repr(e), "fade-out")
+            return ValidationResult(None, "fade-out", (d,))
+
+    def _check(self, obs: Observation) -> ValidationResult:
+        p = self.params
+        diags: list[Diagnostic] = []
+
+        # Time first: a sample from the past (or a duplicate) must not overwrite newer
+        # knowledge, so it is discarded before anything is remembered.
+        t = _float(getattr(obs, "t", math.nan))
+        code = None
+        if not math.isfinite(t):
+            code = "time-nonfinite"
+        elif self._t is not None and t < self._t:
+            code = "time-backwards"
+        elif self._t is not None and t == self._t:
+            code = "time-repeat"
+        if code is not None:
+            d = Diagnostic(code, "t", getattr(obs, "t", None), "reject")
+            return ValidationResult(None, "reject", (d,))
+        self._t = t
+
+        state, kappa, ego_ok = self._ego_check(obs, diags)
+        if ego_ok:
+            self._ego = (t, state, kappa)
+        elif self._ego is not None and t - self._ego[0] <= p.hold_time:
+            t0, state, kappa = self._ego
+            state = state.copy()
+            state[X.S] += state[X.VX] * (t - t0)  # constant speed, as in the prediction
+        else:
+            state = None
+            age = t - self._ego[0] if self._ego is not None else math.inf
+            diags.append(Diagnostic("hold-expired", "state", age, "fade-out"))
+
+        fade = False
+        tau_d = _float(getattr(obs, "tau_d", math.nan))
+        code = _range_code(tau_d, -p.tau_d_max, p.tau_d_max)
+        if code is not None:
+            # Without the driver's torque no override can be detected: switch off.
+            diags.append(Diagnostic(code, "tau_d", getattr(obs, "tau_d", None), "fade-out"))
+            fade = True
+        active = getattr(obs, "active", None)
+        if not isinstance(active, (bool, np.bool_)):
+            diags.append(Diagnostic("bad-type", "active", active, "fade-out"))
+            fade = True
+        tau_applied = _float(getattr(obs, "tau_applied", math.nan))
+        if not math.isnan(tau_applied):  # NaN means "unknown", a legal value
+            code = _range_code(tau_applied, -p.tau_applied_max, p.tau_applied_max)
+            if code is not None:
+                diags.append(Diagnostic(code, "tau_applied", tau_applied, "ignore-field"))
+                tau_applied = math.nan
+
+        s_ev = None if state is None else float(state[X.S])
+        targets = self._targets(getattr(obs, "targets", ()), t, s_ev, diags)
+
+        action = max((d.action for d in diags), key=_SEVERITY.__getitem__, default="ok")
+        if state is None or fade:
+            return ValidationResult(None, "fade-out", tuple(diags))
+        clean = Observation(t, state.copy(), kappa, tau_d, targets, bool(active), tau_applied)
+        return ValidationResult(clean, action, tuple(diags))
+
+    def _ego_check(self, obs, diags: list[Diagnostic]) -> tuple[np.ndarray, float, bool]:
+        """Check the EV state and the curvature; findings are "hold" diagnostics."""
+        p = self.params
+        raw = getattr(obs, "state", None)
+        try:
+            state = np.array(raw, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            state = np.zeros(0)
+        ok = True
+        if state.shape != (NX,):
+            diags.append(Diagnostic("state-shape", "state", np.shape(raw), "hold"))
+            state = np.full(NX, math.nan)
+            ok = False
+        else:
+            for f in STATE_FIELDS:
+                code = _range_code(state[f.index], self._lo[f.index], self._hi[f.index])
+                if code is not None:
+                    diags.append(Diagnostic(code, f"state.{f.name}", state[f.index], "hold"))
+                    ok = False
+        kappa = _float(getattr(obs, "kappa", math.nan))
+        code = _range_code(kappa, -p.kappa_max, p.kappa_max)
+        if code is not None:
+            diags.append(Diagnostic(code, "kappa", getattr(obs, "kappa", None), "hold"))
+            ok = False
+        return state, kappa, ok
+
+    def _targets(self, raw, t: float, s_ev: float | None,
+                 diags: list[Diagnostic]) -> tuple[TargetObservation, ...]:
+        """Keep the valid TV measurements, coast the tracks that went missing."""
+        p = self.params
+        try:
+            items = list(raw)
+        except TypeError:
+            diags.append(Diagnostic("bad-type", "targets", raw, "ignore-tv"))
+            items = []
+        kept: dict[int, TargetObservation] = {}
+        for k, tv in enumerate(items):
+            tid = getattr(tv, "id", None)
+            name = f"targets[{tid if _is_int(tid) else k}]"
+            code, fld, val = self._tv_fault(tv, s_ev)
+            if code is None and int(tid) in kept:
+                code, fld, val = "tv-duplicate", "id", tid
+            if code is not None:
+                diags.append(Diagnostic(code, f"{name}.{fld}" if fld else name, val,
+                                        "ignore-tv"))
+                continue
+            clean = TargetObservation(int(tid), float(tv.s), float(tv.v), int(tv.lane),
+                                      float(tv.age))
+            kept[clean.id] = clean
+            self._tracks[clean.id] = (t, clean)
+        for tid, (t_seen, last) in list(self._tracks.items()):
+            if tid in kept:
+                continue
+            age = last.age + (t - t_seen)
+            if age <= p.tv_max_age:
+                kept[tid] = replace(last, s=last.s + last.v * (t - t_seen), age=age)
+                diags.append(Diagnostic("tv-missing", f"targets[{tid}]", age, "coast-tv"))
+            else:
+                del self._tracks[tid]
+                diags.append(Diagnostic("tv-lost", f"targets[{tid}]", age, "ignore-tv"))
+        return tuple(kept[i] for i in sorted(kept))
+
+    def _tv_fault(self, tv, s_ev: float | None) -> tuple[str | None, str, object]:
+        """The first fault of one TV measurement as (code, field, value), or (None, ...)."""
+        p = self.params
+        tid = getattr(tv, "id", None)
+        if not _is_int(tid):
+            return "bad-type", "id", tid
+        lane = getattr(tv, "lane", None)
+        if not _is_int(lane):
+            return "bad-type", "lane", lane
+        if abs(int(lane)) > p.tv_lane_max:
+            return "out-of-range", "lane", lane
+        s, v, age = (_float(getattr(tv, n, math.nan)) for n in ("s", "v", "age"))
+        for name, x, lo, hi in (("s", s, -math.inf, math.inf), ("v", v, 0.0, p.tv_v_max),
+                                ("age", age, 0.0, math.inf)):
+            code = _range_code(x, lo, hi)
+            if code is not None:
+                return code, name, getattr(tv, name, None)
+        if age > p.tv_max_age:
+            return "tv-stale", "age", age
+        if s_ev is not None and abs(s - s_ev) > p.tv_range:
+            return "out-of-range", "s", s
+        return None, "", None
