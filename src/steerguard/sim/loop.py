@@ -14,6 +14,10 @@ scenario layer's job (:func:`steerguard.scenario.build_controller`).
 
 from __future__ import annotations
 
+import functools
+import gc
+import math
+import threading
 import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING
@@ -38,6 +42,13 @@ def initial_state(plant: Plant, speed: float, kappa: float) -> tuple[np.ndarray,
     """The EV on its lane centre at ``speed`` [m/s], in steady cornering on ``kappa``
     [1/m]; returns the state and the aligning torque there [Nm]."""
     return plant.steady_state(speed, kappa)
+
+
+@functools.lru_cache(maxsize=16)
+def _plant(vp, sp, pp, thread: int) -> Plant:
+    # Building the RK4 Function takes a few ms; reuse it per thread (a Plant's evaluation
+    # buffers must not be shared between threads).
+    return Plant(vp, sp, pp)
 
 
 def _kind(controller) -> str:
@@ -69,7 +80,7 @@ def simulate(scenario: Scenario, controller: Controller | None = None) -> RunLog
     dt = pp.dt
     kappa = road.curvature
 
-    plant = Plant(vp, sp, pp)
+    plant = _plant(vp, sp, pp, threading.get_ident())
     x, tau_r0 = initial_state(plant, sc.ego_speed, kappa)
     arm = arm_impedance(sc.driver, sp, pp)
     theta_ff = x[X.THETA] + (1.0 - arm.comp) * tau_r0 / arm.k
@@ -103,43 +114,52 @@ def simulate(scenario: Scenario, controller: Controller | None = None) -> RunLog
     moves = np.zeros(1)
     per_move = 1
     k_solve = 0
+    # Pause the cyclic garbage collector during the loop, as a real-time loop would: the
+    # loop makes no reference cycles, and a collection inside a solve (several ms) would
+    # show up as a solve time.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
     wall0 = time.perf_counter()
-    for k in range(K):
-        t = float(t_arr[k])
-        if k % per_solve == 0:
-            targets = tuple(
-                TargetObservation(i, float(traffic.s[i]), float(traffic.v[i]),
-                                  int(traffic.lane[i]))
-                for i in range(n_tv))
-            obs = Observation(t=float(t), state=x.copy(), kappa=kappa, tau_d=tau_d_meas,
-                              targets=targets, active=True, tau_applied=tau_last)
-            cmd = ctrl.step(obs)
-            moves = np.asarray(cmd.moves, dtype=float).ravel()
-            if moves.size == 0:
-                moves = np.zeros(1)
-            per_move = max(1, int(round(cmd.dt / dt)))
-            k_solve = k
-            info = cmd.info
-            plans_t.append(float(t))
-            solve_ms.append(float(info.solve_ms))
-            status.append(str(info.status))
-            plans_u.append(np.asarray(info.plan_u, dtype=float))
-            plans_x.append(np.asarray(info.plan_x, dtype=float))
-            plans_lo.append(np.asarray(info.ey_min, dtype=float))
-            plans_hi.append(np.asarray(info.ey_max, dtype=float))
-        tau_c = moves[min((k - k_solve) // per_move, moves.size - 1)]  # zero-order hold
-        th_d, th_d_dot = driver.intent(t, x, tau_c, dt)
-        xs[k] = x
-        tv_s[k] = traffic.s
-        tv_v[k] = traffic.v
-        tau_c_log[k] = tau_c
-        x_next, tau_d, _ = plant.step(x, tau_c, th_d, th_d_dot, pvec)
-        tau_d_log[k] = tau_d
-        tau_d_meas = tau_d
-        tau_last = tau_c
-        ev_v = x[X.VX] * np.cos(x[X.EPSI]) - x[X.VY] * np.sin(x[X.EPSI])
-        traffic.step(dt, x[X.S], x[X.EY], ev_v)
-        x = x_next
+    try:
+        for k in range(K):
+            t = float(t_arr[k])
+            if k % per_solve == 0:
+                targets = tuple(
+                    TargetObservation(i, float(traffic.s[i]), float(traffic.v[i]),
+                                      int(traffic.lane[i]))
+                    for i in range(n_tv))
+                obs = Observation(t=t, state=x.copy(), kappa=kappa, tau_d=tau_d_meas,
+                                  targets=targets, active=True, tau_applied=tau_last)
+                cmd = ctrl.step(obs)
+                moves = np.asarray(cmd.moves, dtype=float).ravel()
+                if moves.size == 0:
+                    moves = np.zeros(1)
+                per_move = max(1, int(round(cmd.dt / dt)))
+                k_solve = k
+                info = cmd.info
+                plans_t.append(float(t))
+                solve_ms.append(float(info.solve_ms))
+                status.append(str(info.status))
+                plans_u.append(np.asarray(info.plan_u, dtype=float))
+                plans_x.append(np.asarray(info.plan_x, dtype=float))
+                plans_lo.append(np.asarray(info.ey_min, dtype=float))
+                plans_hi.append(np.asarray(info.ey_max, dtype=float))
+            tau_c = moves[min((k - k_solve) // per_move, moves.size - 1)]  # zero-order hold
+            th_d, th_d_dot = driver.intent(t, x, tau_c, dt)
+            xs[k] = x
+            tv_s[k] = traffic.s
+            tv_v[k] = traffic.v
+            tau_c_log[k] = tau_c
+            x_next, tau_d, _ = plant.step(x, tau_c, th_d, th_d_dot, pvec)
+            tau_d_log[k] = tau_d
+            tau_d_meas = tau_d
+            tau_last = tau_c
+            ev_v = x[X.VX] * math.cos(x[X.EPSI]) - x[X.VY] * math.sin(x[X.EPSI])
+            traffic.step(dt, x[X.S], x[X.EY], ev_v)
+            x = x_next
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     wall = time.perf_counter() - wall0
     xs[K] = x
     tv_s[K] = traffic.s
