@@ -1,0 +1,112 @@
+"""Command-line entry of the CAN node: ``steerguard can-node``.
+
+Imports only the standard library at module level, so the main CLI can register the
+sub-command without the ``can`` extra installed; python-can and cantools are imported
+when the command runs, with a clear message if they are missing.
+
+Wiring in ``steerguard.cli``::
+
+    from .adapters.can.cli import add_can_node_parser
+    add_can_node_parser(subparsers)      # sets args.func
+    ...
+    return args.func(args)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+__all__ = ["add_can_node_parser", "configure_parser", "run_from_args", "main_can_node"]
+
+_INSTALL = "the CAN node needs the 'can' extra: pip install 'steerguard[can]'"
+
+
+def configure_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the can-node options to ``p`` and set ``func`` to :func:`run_from_args`."""
+    p.add_argument("--interface", default="virtual",
+                   help="python-can interface: virtual (one process), socketcan, ... "
+                        "(default: virtual)")
+    p.add_argument("--channel", default="steerguard",
+                   help="channel name, e.g. can0 for socketcan (default: steerguard)")
+    p.add_argument("--bitrate", type=int, default=None,
+                   help="bit rate [bit/s] for interfaces that set it (socketcan: set it "
+                        "with `ip link` instead)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this many seconds [s] (default: run until Ctrl-C)")
+    p.add_argument("--controller", default="rti",
+                   help="controller kind for steerguard.control.make_controller "
+                        "(rti, exact, none; default: rti)")
+    p.add_argument("--timeout", type=float, default=0.3,
+                   help="input timeout [s] (default: 0.3)")
+    p.add_argument("--no-monitor", action="store_true",
+                   help="run without the safety monitor (the node's own absolute and rate "
+                        "limits stay); for bench tests only")
+    p.set_defaults(func=run_from_args)
+    return p
+
+
+def add_can_node_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``can-node`` on the main CLI's ``subparsers`` (from ``add_subparsers``)."""
+    p = subparsers.add_parser(
+        "can-node", help="run the controller as a CAN node (extra 'can')",
+        description="Receive sensor frames, run the controller every T_mpc behind the "
+                    "measurement validator and the safety monitor, send torque-overlay "
+                    "commands every Ts (DBC: steerguard/data/steerguard.dbc).")
+    return configure_parser(p)
+
+
+def run_from_args(args: argparse.Namespace) -> int:
+    """Run the node from parsed arguments; prints the counters as JSON at the end.
+
+    Returns
+    -------
+    int
+        Exit status: 0 on a normal stop, 2 when the extra is missing or the bus cannot be
+        opened.
+    """
+    try:
+        import can
+
+        from ...control import make_controller
+        from .node import CanNode
+    except ImportError as e:
+        print(f"steerguard can-node: {_INSTALL} ({e})", file=sys.stderr)
+        return 2
+    kw = {"interface": args.interface, "channel": args.channel}
+    if args.bitrate is not None:
+        kw["bitrate"] = args.bitrate
+    try:
+        bus = can.Bus(**kw)
+    except (can.CanError, OSError, ValueError) as e:
+        print(f"steerguard can-node: cannot open {args.interface}:{args.channel}: {e}",
+              file=sys.stderr)
+        return 2
+    try:
+        controller = make_controller(args.controller)
+        node = CanNode(bus, controller, timeout=args.timeout,
+                       **({"monitor": None} if args.no_monitor else {}))
+        print(f"steerguard can-node on {args.interface}:{args.channel} "
+              f"(Ts = {node.mpc.Ts} s, T_mpc = {node.mpc.T_mpc} s)", file=sys.stderr)
+        try:
+            counters = node.run(args.duration)
+        except KeyboardInterrupt:
+            counters = node.counters()
+        print(json.dumps(counters, indent=2, sort_keys=True))
+    finally:
+        bus.shutdown()
+    return 0
+
+
+def main_can_node(argv: list[str] | None = None) -> int:
+    """``steerguard can-node`` as a stand-alone entry point.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name (default: ``sys.argv[1:]``).
+    """
+    p = configure_parser(argparse.ArgumentParser(prog="steerguard can-node"))
+    args = p.parse_args(argv)
+    return args.func(args)
