@@ -14,6 +14,9 @@ from .params import (
 )
 from .state import NX, STATE_FIELDS, Command, Observation, StepInfo, TargetObservation, X
 from .control import NullController, TorqueMPC, make_controller
+from .record import RunLog
+from .scenario import Scenario, ScenarioError, load_scenario, run_scenario
+from .sim import simulate
 
 __version__ = "0.1.0"
 
@@ -34,4 +37,10 @@ __all__ = [
     "NullController",
     "TorqueMPC",
     "make_controller",
+    "RunLog",
+    "Scenario",
+    "ScenarioError",
+    "load_scenario",
+    "run_scenario",
+    "simulate",
 ]
