@@ -19,8 +19,9 @@ import gc
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -55,7 +56,8 @@ def _kind(controller) -> str:
     return str(getattr(controller, "kind", type(controller).__name__))
 
 
-def simulate(scenario: Scenario, controller: Controller | None = None) -> RunLog:
+def simulate(scenario: Scenario, controller: Controller | None = None,
+             traffic: Callable[[Scenario, float], Any] | None = None) -> RunLog:
     """Run ``scenario`` in closed loop with ``controller`` and return the log.
 
     Parameters
@@ -65,6 +67,13 @@ def simulate(scenario: Scenario, controller: Controller | None = None) -> RunLog
     controller : Controller, optional
         Anything following the controller protocol; ``None`` runs without assistance
         (:class:`~steerguard.control.base.NullController`). It is ``reset()`` first.
+    traffic : callable, optional
+        ``traffic(scenario, ev_s0)`` builds the traffic model, given the EV's arc length at
+        t = 0 [m]; ``None``: :class:`~steerguard.sim.traffic.Traffic`. The model has the
+        interface of ``Traffic`` (``n``, ``lane``, ``ey``, ``s``, ``v``, ``reset()``,
+        ``step(dt, ev_s, ev_ey, ev_v)``) and, if it has ``close()``, is closed when the loop
+        ends (its ``s`` and ``v`` must stay readable). This is how an adapter (SUMO) drives
+        the TVs without ``sim`` importing it.
 
     Returns
     -------
@@ -89,7 +98,10 @@ def simulate(scenario: Scenario, controller: Controller | None = None) -> RunLog
         amp = (calibrate_amplitude(sc.driver, vp, sp, pp, road, sc.ego_speed)
                if sc.driver.maneuver == "lane-change" else 0.0)
     driver = Driver(sc.driver, vp, sp, road, sc.ego_speed, theta_ff, amp)
-    traffic = Traffic(sc.targets, road, vp, sc.idm, ev_s0=float(x[X.S]))
+    if traffic is None:
+        traffic = Traffic(sc.targets, road, vp, sc.idm, ev_s0=float(x[X.S]))
+    else:
+        traffic = traffic(sc, float(x[X.S]))
     pvec = plant.arm_vector(arm, kappa)
 
     K = int(round(sc.duration / dt))
@@ -160,6 +172,9 @@ def simulate(scenario: Scenario, controller: Controller | None = None) -> RunLog
     finally:
         if gc_was_enabled:
             gc.enable()
+        close = getattr(traffic, "close", None)
+        if close is not None:
+            close()  # an external simulator (SUMO) holds a process-wide simulation
     wall = time.perf_counter() - wall0
     xs[K] = x
     tv_s[K] = traffic.s
