@@ -10,6 +10,14 @@ Two solvers are built once from the one description of (13) in :mod:`.ocp`:
 
 :class:`TorqueMPC` owns the warm start, the shift, the fallbacks and a final guard that
 clips every move to the torque and rate limits, whatever the solver returned.
+
+Adapting to the driver (issue 6): with ``identify=True`` the model (7) of every solve uses
+the current online estimate of J_eq, b_eq, k_eq (:class:`SteeringIdentifier`); with
+``prediction="intent"`` the prediction carries the driver's estimated torque ``w_i``
+(:class:`IntentEstimator`) over the horizon. Both are OCP *parameters*, so neither
+rebuilds anything. The estimators need every measurement (about 100 Hz), not one per
+solve: a loop that has them calls :meth:`TorqueMPC.observe` at each; without it the
+controller feeds them its observations (every T_mpc) itself.
 """
 
 from __future__ import annotations
@@ -36,12 +44,22 @@ from ..params import (
 )
 from ..state import NX, Command, Observation, StepInfo, X
 from .constraints import lateral_bounds
+from .identification import IdentificationParams, SteeringEstimate, SteeringIdentifier
+from .intent import IntentEstimator, IntentParams
 from .ocp import CondensedOCP, build_ocp
 
-__all__ = ["TorqueMPC", "SOLVERS"]
+__all__ = ["TorqueMPC", "SOLVERS", "PREDICTIONS"]
 
 SOLVERS = ("rti", "exact")
 """Names of the solvers :class:`TorqueMPC` can be built with."""
+
+PREDICTIONS = ("paper", "intent")
+"""Prediction models: the paper's (7) with no driver torque, or (7) with the driver's
+estimated torque ``w_i`` (intent-aware)."""
+
+W_MAX = 9.0
+"""Largest driver torque the prediction credits [Nm]: UN R171 lets a driver override with
+50 N at the rim, about 9 Nm at a 185 mm radius (NOTES); an estimate beyond it is a fault."""
 
 
 @dataclass
@@ -101,8 +119,9 @@ class _RTISolver:
         Us = ca.SX.sym("U", N)
         z0s = ca.SX.sym("zeta0", NX)
         ks = ca.SX.sym("kappa", N)
-        ey = ocp.ey_of_u(Us, z0s, ks)
-        lin = ca.Function("ey_lin", [Us, z0s, ks], [ey, ca.jacobian(ey, Us)])
+        ms = ca.SX.sym("model", N + 3)  # J_eq, b_eq, k_eq, w_0..w_{N-1}
+        ey = ocp.ey_of_u(Us, z0s, ks, ms)
+        lin = ca.Function("ey_lin", [Us, z0s, ks, ms], [ey, ca.jacobian(ey, Us)])
         ey_sp, J_sp = lin.sparsity_out(0), lin.sparsity_out(1)
         del ey_sp
         cost_fn = ca.Function("cost", [ocp.w, ocp.p], [ocp.cost])
@@ -137,7 +156,8 @@ class _RTISolver:
         u_prev = p[NX]
         kappa = p[NX + 1:NX + 1 + N]
         lb = p[NX + 1 + N:NX + 1 + 2 * N]
-        ub = p[NX + 1 + 2 * N:]
+        ub = p[NX + 1 + 2 * N:NX + 1 + 3 * N]
+        model = p[ocp.model_slice]
 
         # Shift the previous plan by the moves applied since (SPEC section 9).
         U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))
@@ -149,7 +169,7 @@ class _RTISolver:
         uba_rate = mpc.dtau_max * Ts + u_prev * e0
         inf = ca.DM.inf(N)
         for _ in range(self.sqp_steps):
-            ey_bar, J = lin(w[:N], zeta0, kappa)
+            ey_bar, J = lin(w[:N], zeta0, kappa, model)
             c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
             sol = qp(
                 h=H, g=gvec, a=A_fn(J),
@@ -158,7 +178,7 @@ class _RTISolver:
                 lbx=ocp.lbw, ubx=ocp.ubw, x0=w,
             )
             w = sol["x"]
-        Xs = ocp.rollout(zeta0, w[:N], kappa)
+        Xs = ocp.rollout(zeta0, w[:N], kappa, model)
         # One output vector [w, cost, vec(X)]: each output costs microseconds of conversion.
         self._fn = ca.Function(
             "rti_step", [w_prev, p], [ca.vertcat(w, cost_fn(w, p), ca.vec(Xs))],
@@ -248,6 +268,12 @@ class TorqueMPC:
     sqp_steps : Gauss-Newton steps per solve for ``"rti"`` [-].
     fail_hook : optional callable, called once per solve; when it returns True the solver's
         output is discarded as if it had failed (fault injection).
+    identify : whether to identify J_eq, b_eq, k_eq online and solve with the estimate.
+    prediction : ``"paper"`` (the paper's (7), no driver torque) or ``"intent"`` (the
+        driver's estimated torque carried over the horizon).
+    identification : settings of the identifier; default the paper's values as the prior
+        (``steering``) with :class:`IdentificationParams`' defaults.
+    intent : settings of the intent estimator.
 
     Notes
     -----
@@ -267,9 +293,21 @@ class TorqueMPC:
         solver: str = "rti",
         sqp_steps: int = 1,
         fail_hook: Callable[[], bool] | None = None,
+        identify: bool = False,
+        prediction: str = "paper",
+        identification: IdentificationParams | None = None,
+        intent: IntentParams = IntentParams(),
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"solver = {solver!r}: expected one of {', '.join(SOLVERS)}")
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"prediction = {prediction!r}: expected one of "
+                             f"{', '.join(PREDICTIONS)}")
+        self.identify, self.prediction = bool(identify), prediction
+        self.identification = (IdentificationParams.from_steering(steering)
+                               if identification is None else identification)
+        self._identifier = SteeringIdentifier(self.identification) if identify else None
+        self._intent = IntentEstimator(steering, intent) if prediction == "intent" else None
         self.vehicle, self.steering, self.mpc = vehicle, steering, mpc
         self.safety, self.road, self.idm = safety, road, idm
         self.solver = solver
@@ -286,6 +324,80 @@ class TorqueMPC:
         self._remaining = 0  # real (not padded) moves left in self._plan
         self._last_move = 0.0
         self._solver.reset()
+        self._t_observed = -math.inf
+        self._model = self.steering
+        self._history: list[tuple[float, float, float, float, bool, float]] = []
+        if self._identifier is not None:
+            self._identifier.reset()
+        if self._intent is not None:
+            self._intent.set_steering(self.steering)
+            self._intent.reset()
+
+    # -- estimation ----------------------------------------------------------------------
+
+    def observe(self, t: float, theta: float, theta_dot: float, tau_c: float,
+                tau_d: float = math.nan, vx: float | None = None) -> None:
+        """Take one EPS measurement for the online estimators (call it at every one, e.g.
+        100 Hz; a no-op when neither identification nor intent prediction is on).
+
+        Parameters
+        ----------
+        t : time [s]
+        theta : measured steering-wheel angle [rad]
+        theta_dot : measured steering-wheel rate [rad/s]
+        tau_c : corrective torque applied over the interval that ends at ``t`` [Nm]
+        tau_d : driver torque from the torque sensor [Nm] (NaN when unknown)
+        vx : vehicle speed [m/s], None when unknown
+        """
+        self._t_observed = t
+        if self._identifier is not None:
+            self._identifier.update(t, theta, theta_dot, tau_c, tau_d, vx)
+        if self._intent is not None:
+            self._intent.update(t, theta, theta_dot, tau_c, tau_d)
+
+    @property
+    def estimate(self) -> SteeringEstimate | None:
+        """The identifier's current estimate; None when ``identify`` is off."""
+        return None if self._identifier is None else self._identifier.estimate
+
+    @property
+    def identified(self) -> dict[str, float] | None:
+        """``{"J_eq", "b_eq", "k_eq"}`` of the current estimate; None when not identifying."""
+        est = self.estimate
+        return None if est is None else est.as_dict()
+
+    @property
+    def history(self) -> dict[str, list]:
+        """Per solve: time [s], the model's J_eq, b_eq, k_eq, whether the estimate was
+        confident, and the predicted driver torque w_0 [Nm]."""
+        cols = ("t", "J_eq", "b_eq", "k_eq", "confident", "w0")
+        return {c: [row[i] for row in self._history] for i, c in enumerate(cols)}
+
+    def _solve_model(self, obs: Observation):
+        """The model (7) and the driver torques ``w`` for this solve."""
+        if self._t_observed < obs.t and (self._identifier is not None
+                                       or self._intent is not None):
+            # No measurement hook in this loop: learn from the observation itself.
+            s = np.asarray(obs.state, dtype=float)
+            self.observe(obs.t, float(s[X.THETA]), float(s[X.THETA_DOT]),
+                         obs.tau_applied if math.isfinite(obs.tau_applied)
+                         else self._last_move, obs.tau_d, float(s[X.VX]))
+        est = self.estimate
+        model = self.steering if est is None else est
+        if self._intent is not None and model is not self._model:
+            if (model.J_eq, model.b_eq, model.k_eq) != (self._model.J_eq, self._model.b_eq,
+                                                         self._model.k_eq):
+                self._intent.set_steering(model)
+        self._model = model
+        w = None
+        if self._intent is not None:
+            w = np.asarray(self._intent.predicted_driver_torque(self.mpc.N, self.mpc.Ts),
+                           dtype=float)
+            w = np.clip(np.where(np.isfinite(w), w, 0.0), -W_MAX, W_MAX)
+        self._history.append((float(obs.t), float(model.J_eq), float(model.b_eq),
+                              float(model.k_eq), bool(getattr(model, "confident", False)),
+                              0.0 if w is None else float(w[0])))
+        return model, w
 
     # -- helpers -------------------------------------------------------------------------
 
@@ -349,7 +461,8 @@ class TorqueMPC:
             float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX]), obs.targets, N, mp.Ts,
             self.road, self.vehicle, self.safety, self.idm,
         )
-        p = self.ocp.pack(zeta0, u_prev, obs.kappa, b.ey_min[1:], b.ey_max[1:])
+        model, w = self._solve_model(obs)
+        p = self.ocp.pack(zeta0, u_prev, obs.kappa, b.ey_min[1:], b.ey_max[1:], model, w)
 
         t0 = time.perf_counter()
         try:
@@ -371,7 +484,8 @@ class TorqueMPC:
             w = res.w
             plan_x = res.plan_x
             if plan_x is None:
-                plan_x = np.asarray(self.ocp.rollout(zeta0, w[:N], p[NX + 1:NX + 1 + N])).T
+                plan_x = np.asarray(self.ocp.rollout(zeta0, w[:N], p[NX + 1:NX + 1 + N],
+                                                     p[self.ocp.model_slice])).T
             self._plan, self._remaining = w.copy(), N
             info = StepInfo(
                 "ok", iterations=res.iterations, cost=res.cost, slack=float(w[N]),
@@ -385,7 +499,8 @@ class TorqueMPC:
         if self._remaining >= m:
             self._plan = _shift(self._plan, m, N)
             plan_u = self._plan[:N].copy()
-            plan_x = np.asarray(self.ocp.rollout(zeta0, plan_u, p[NX + 1:NX + 1 + N])).T
+            plan_x = np.asarray(self.ocp.rollout(zeta0, plan_u, p[NX + 1:NX + 1 + N],
+                                                 p[self.ocp.model_slice])).T
             info = StepInfo(
                 "fallback-shift", iterations=res.iterations, slack=float("nan"),
                 solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max, plan_u=plan_u,

@@ -14,6 +14,7 @@ from it and are then called with new parameters ``p`` every T_mpc.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -57,16 +58,28 @@ class CondensedOCP:
     ubw: np.ndarray
     """Upper bounds of ``w``."""
     rollout: ca.Function
-    """``rollout(zeta0 (8), U (N), kappa (N)) -> Xs (8, N+1)``: the Euler prediction (13b)."""
+    """``rollout(zeta0 (8), U (N), kappa (N), model (N+3)) -> Xs (8, N+1)``: the Euler
+    prediction (13b); ``model = [J_eq, b_eq, k_eq, w_0..w_{N-1}]``."""
     ey_of_u: ca.Function
-    """``ey_of_u(U (N), zeta0 (8), kappa (N)) -> ey_1..ey_N (N)``: predicted lateral offsets."""
+    """``ey_of_u(U (N), zeta0 (8), kappa (N), model (N+3)) -> ey_1..ey_N (N)``: predicted
+    lateral offsets."""
+    steering: SteeringParams
+    """The model (7) the problem was built with; its J_eq, b_eq, k_eq are the defaults of
+    :meth:`pack`."""
 
     @property
     def n_p(self) -> int:
         """Number of parameters [-]."""
         return self.p.numel()
 
-    def pack(self, zeta0, u_prev: float, kappa, ey_min, ey_max) -> np.ndarray:
+    @property
+    def model_slice(self) -> slice:
+        """Where ``[J_eq, b_eq, k_eq, w_0..w_{N-1}]`` sits in ``p``."""
+        start = NX + 1 + 3 * self.N
+        return slice(start, start + 3 + self.N)
+
+    def pack(self, zeta0, u_prev: float, kappa, ey_min, ey_max, steering=None,
+             w=None) -> np.ndarray:
         """Parameter vector ``p`` from its parts.
 
         Parameters
@@ -79,14 +92,22 @@ class CondensedOCP:
             Curvature per prediction step [1/m].
         ey_min, ey_max : array_like, shape (N,)
             Lateral bounds for prediction indices 1..N [m] (13e).
+        steering : object with ``J_eq`` [kg m^2], ``b_eq`` [Nm s/rad], ``k_eq`` [Nm/rad], optional
+            The model (7) for this solve (e.g. an online estimate); default the one built with.
+        w : float or array_like, shape (N,), optional
+            Driver torque added to ``u_i`` in (7) at prediction step i [Nm]; default 0.
         """
         N = self.N
-        out = np.empty(NX + 1 + 3 * N)
+        sp = self.steering if steering is None else steering
+        out = np.empty(NX + 4 + 4 * N)
         out[:NX] = zeta0
         out[NX] = u_prev
         out[NX + 1:NX + 1 + N] = np.broadcast_to(kappa, (N,))
         out[NX + 1 + N:NX + 1 + 2 * N] = ey_min
-        out[NX + 1 + 2 * N:] = ey_max
+        out[NX + 1 + 2 * N:NX + 1 + 3 * N] = ey_max
+        j = NX + 1 + 3 * N
+        out[j:j + 3] = (sp.J_eq, sp.b_eq, sp.k_eq)
+        out[j + 3:] = 0.0 if w is None else np.broadcast_to(w, (N,))
         return out
 
 
@@ -113,10 +134,17 @@ def build_ocp(
     kappa = ca.SX.sym("kappa", N)
     lb = ca.SX.sym("ey_min", N)
     ub = ca.SX.sym("ey_max", N)
+    eq = ca.SX.sym("eq", 3)  # J_eq, b_eq, k_eq of (7)
+    wd = ca.SX.sym("w", N)  # driver torque per prediction step, added to u_i in (7)
+    model = ca.vertcat(eq, wd)
+    # The model functions read p.J_eq, p.b_eq, p.k_eq, p.ratio: a namespace with symbols
+    # serves them unchanged (one source for NumPy and CasADi).
+    sp_sym = SimpleNamespace(J_eq=eq[0], b_eq=eq[1], k_eq=eq[2], ratio=steering.ratio)
 
     zs = [zeta0]
     for i in range(N):
-        zs.append(euler_step(zs[-1], U[i], kappa[i], Ts, vehicle, steering))  # (13b)
+        # u_i + w_i: the driver's torque enters (7) where the corrective torque does.
+        zs.append(euler_step(zs[-1], U[i] + wd[i], kappa[i], Ts, vehicle, sp_sym))  # (13b)
     Xs = ca.horzcat(*zs)
     ey = Xs[X.EY, 1:].T  # ey_1..ey_N
 
@@ -133,14 +161,16 @@ def build_ocp(
     lbw = np.append(np.full(N, mpc.tau_min), 0.0)  # (13c), eps >= 0 (13f)
     ubw = np.append(np.full(N, mpc.tau_max), inf)  # (13c)
 
-    rollout = ca.Function("rollout", [zeta0, U, kappa], [Xs], ["zeta0", "U", "kappa"], ["X"])
-    ey_of_u = ca.Function("ey_of_u", [U, zeta0, kappa], [ey], ["U", "zeta0", "kappa"], ["ey"])
+    rollout = ca.Function("rollout", [zeta0, U, kappa, model], [Xs],
+                          ["zeta0", "U", "kappa", "model"], ["X"])
+    ey_of_u = ca.Function("ey_of_u", [U, zeta0, kappa, model], [ey],
+                          ["U", "zeta0", "kappa", "model"], ["ey"])
     return CondensedOCP(
         N=N,
         Ts=Ts,
         mpc=mpc,
         w=ca.vertcat(U, eps),
-        p=ca.vertcat(zeta0, u_prev, kappa, lb, ub),
+        p=ca.vertcat(zeta0, u_prev, kappa, lb, ub, model),
         cost=cost,
         g=g,
         lbg=lbg,
@@ -149,4 +179,5 @@ def build_ocp(
         ubw=ubw,
         rollout=rollout,
         ey_of_u=ey_of_u,
+        steering=steering,
     )
