@@ -17,7 +17,15 @@ Behaviour
 
 The arms (SPEC section 9) default to the complement of the plant's column in the
 controller's model: J_dr = J_eq - J_s, b_dr = b_eq - b_s, k_dr = k_eq, so the plant is the
-model (7) when th_d = 0.
+model (7) when th_d = 0. ``J``, ``b``, ``k`` set them directly (a driver population: the
+plant's equivalent values are then J_s + J, b_s + b, k, away from the controller's model).
+
+Co-contraction
+    Drivers stiffen their arms by co-contracting their muscles when they feel a torque on
+    the wheel (Pick and Cole 2007, 2008; Abbink et al. 2011). With ``cocontraction`` c
+    [1/Nm] > 0 the arms' stiffness is ``k (1 + c a)`` and their damping ``b sqrt(1 + c a)``
+    (the damping ratio of the arms kept), where ``a`` [Nm] is the felt corrective torque
+    ``|tau_c|`` through a first-order lag of ``cocontraction_time``; the inertia stays.
 """
 
 from __future__ import annotations
@@ -82,6 +90,19 @@ class DriverParams:
     align_comp: float = 1.0
     """Share of the aligning torque the driver compensates [-] (1: the model's assumption
     tau_d,str = tau_r)."""
+    J: float | None = None
+    """Arm inertia J_dr at the wheel [kg m^2]; None: J_eq - J_s of the controller's model."""
+    b: float | None = None
+    """Arm damping b_dr [Nm s/rad]; None: b_eq - b_s (times stiff_damping if stiff)."""
+    k: float | None = None
+    """Arm stiffness k_dr [Nm/rad]; None: k_eq (times stiff_gain if stiff). Set explicitly,
+    J, b, k are the arms as given, whatever the behaviour (which then only decides
+    whether the driver yields)."""
+    cocontraction: float = 0.0
+    """Co-contraction gain c [1/Nm]: the arms' stiffness rises by the factor 1 + c a with
+    the felt torque a [Nm]; 0: no co-contraction."""
+    cocontraction_time: float = 0.2
+    """Time constant of the co-contraction's rise and decay [s]."""
 
     def __post_init__(self) -> None:
         _check_finite(self)
@@ -91,6 +112,13 @@ class DriverParams:
         _nonnegative(self, "start", "threshold", "reaction_time", "blend_time", "align_comp")
         _positive(self, "duration", "stiff_gain", "stiff_damping", "lk_bandwidth",
                   "lk_damping")
+        _nonnegative(self, "cocontraction")
+        _positive(self, "cocontraction_time")
+        for n in ("J", "k"):  # None: the complement of the controller's model
+            if getattr(self, n) is not None:
+                _positive(self, n)
+        if self.b is not None:
+            _nonnegative(self, "b")
         if self.amplitude is not None:
             _check(self, "amplitude", isinstance(self.amplitude, (int, float))
                    and math.isfinite(self.amplitude) and 0 <= self.amplitude < 3,
@@ -103,18 +131,24 @@ class DriverParams:
 
 
 def arm_impedance(dp: DriverParams, steering: SteeringParams, pp: PlantParams) -> ArmImpedance:
-    """The driver's arms: the complement of the plant's column in (7), stiffened for a stiff
-    driver. Raises ``ValueError`` if the plant's column alone exceeds the model's J_eq/b_eq."""
-    if pp.J_s >= steering.J_eq:
+    """The driver's (relaxed) arms: ``dp.J``, ``dp.b``, ``dp.k`` where set, else the complement
+    of the plant's column in (7), stiffened for a stiff driver. Raises ``ValueError`` if the
+    plant's column alone exceeds the model's J_eq/b_eq where the complement is needed."""
+    if dp.J is not None and dp.b is not None and dp.k is not None:
+        return ArmImpedance(k=dp.k, b=dp.b, J=dp.J, comp=dp.align_comp)
+    if pp.J_s >= steering.J_eq and dp.J is None:
         raise ValueError(f"PlantParams.J_s = {pp.J_s}: expected less than "
                          f"SteeringParams.J_eq = {steering.J_eq} (the arms add the rest)")
-    if pp.b_s > steering.b_eq:
+    if pp.b_s > steering.b_eq and dp.b is None:
         raise ValueError(f"PlantParams.b_s = {pp.b_s}: expected at most "
                          f"SteeringParams.b_eq = {steering.b_eq}")
     k, b = steering.k_eq, steering.b_eq - pp.b_s
     if dp.behaviour == "stiff":
         k, b = k * dp.stiff_gain, b * dp.stiff_damping
-    return ArmImpedance(k=k, b=b, J=steering.J_eq - pp.J_s, comp=dp.align_comp)
+    k = k if dp.k is None else dp.k
+    b = b if dp.b is None else dp.b
+    J = steering.J_eq - pp.J_s if dp.J is None else dp.J
+    return ArmImpedance(k=k, b=b, J=J, comp=dp.align_comp)
 
 
 class Driver:
@@ -128,11 +162,14 @@ class Driver:
     speed : the speed he holds [m/s]
     theta_ff : wheel angle [rad] that holds the car on the road's curvature
     amplitude : amplitude of the lane-change sine [rad] (already calibrated)
+    arm : his relaxed arms, for co-contraction (:meth:`arm`); None: no co-contraction
     """
 
     def __init__(self, params: DriverParams, vehicle: VehicleParams, steering: SteeringParams,
-                 road: RoadParams, speed: float, theta_ff: float, amplitude: float) -> None:
+                 road: RoadParams, speed: float, theta_ff: float, amplitude: float,
+                 arm: ArmImpedance | None = None) -> None:
         self.params, self.road = params, road
+        self.relaxed_arm = arm
         self.amplitude = amplitude
         self.theta_ff = theta_ff
         L = vehicle.lf + vehicle.lr
@@ -152,6 +189,33 @@ class Driver:
         self.t_yield: float | None = None
         self.blend_from: float | None = None if p.maneuver == "lane-change" else -math.inf
         self._last = None
+        self._felt = 0.0
+        self.max_stiffness = None if self.relaxed_arm is None else self.relaxed_arm.k
+
+    @property
+    def cocontracts(self) -> bool:
+        """Whether the arms change with the felt torque (co-contraction on, arms known)."""
+        return self.relaxed_arm is not None and self.params.cocontraction > 0.0
+
+    def arm(self, tau_c: float, dt: float) -> ArmImpedance:
+        """The arms for the step from now, having felt ``tau_c`` [Nm] over the last ``dt``
+        [s] (see "Co-contraction" in the module docstring).
+
+        Parameters
+        ----------
+        tau_c : corrective torque on the wheel [Nm]
+        dt : step [s]
+        """
+        base = self.relaxed_arm
+        if base is None:
+            raise ValueError("Driver.arm: the driver was built without arm=")
+        p = self.params
+        # First-order lag of the felt torque (exact for a held input).
+        self._felt += (1.0 - math.exp(-dt / p.cocontraction_time)) * (abs(tau_c) - self._felt)
+        f = 1.0 + p.cocontraction * self._felt
+        k = base.k * f
+        self.max_stiffness = max(self.max_stiffness or k, k)
+        return ArmImpedance(k=k, b=base.b * math.sqrt(f), J=base.J, comp=base.comp)
 
     def lane_keeping(self, x: np.ndarray, lane: int) -> float:
         """Wheel angle [rad] that steers toward the centre of ``lane``: a second-order loop

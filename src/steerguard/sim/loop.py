@@ -97,7 +97,7 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     if amp is None:
         amp = (calibrate_amplitude(sc.driver, vp, sp, pp, road, sc.ego_speed)
                if sc.driver.maneuver == "lane-change" else 0.0)
-    driver = Driver(sc.driver, vp, sp, road, sc.ego_speed, theta_ff, amp)
+    driver = Driver(sc.driver, vp, sp, road, sc.ego_speed, theta_ff, amp, arm=arm)
     if traffic is None:
         traffic = Traffic(sc.targets, road, vp, sc.idm, ev_s0=float(x[X.S]))
     else:
@@ -129,12 +129,21 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     # Pause the cyclic garbage collector during the loop, as a real-time loop would: the
     # loop makes no reference cycles, and a collection inside a solve (several ms) would
     # show up as a solve time.
+    # Optional hook of the protocol: a controller that estimates online (issue 6) gets
+    # every measurement, not only one per solve.
+    observe = getattr(ctrl, "observe", None)
+    cocontracts = driver.cocontracts
     gc_was_enabled = gc.isenabled()
     gc.disable()
     wall0 = time.perf_counter()
     try:
         for k in range(K):
             t = float(t_arr[k])
+            if observe is not None:
+                # The same measured values the Observation carries; tau_last is the torque
+                # applied over the step that ends now.
+                observe(t, float(x[X.THETA]), float(x[X.THETA_DOT]), tau_last, tau_d_meas,
+                        float(x[X.VX]))
             if k % per_solve == 0:
                 targets = tuple(
                     TargetObservation(i, float(traffic.s[i]), float(traffic.v[i]),
@@ -162,6 +171,8 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
             tv_s[k] = traffic.s
             tv_v[k] = traffic.v
             tau_c_log[k] = tau_c
+            if cocontracts:  # the arms stiffen with the torque the driver feels
+                pvec = plant.arm_vector(driver.arm(tau_c, dt), kappa)
             x_next, tau_d, _ = plant.step(x, tau_c, th_d, th_d_dot, pvec)
             tau_d_log[k] = tau_d
             tau_d_meas = tau_d
@@ -201,7 +212,12 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
             "yield_s": driver.t_yield,
             "target_lane": driver.target_lane,
             "arm": asdict(arm),
+            "max_arm_stiffness": driver.max_stiffness,
         },
+        # What an online-estimating controller ended with (None for others), and its
+        # per-solve model; see TorqueMPC.identified and .history.
+        "identified": getattr(ctrl, "identified", None),
+        "model_history": getattr(ctrl, "history", None),
         "source": getattr(sc, "source", ""),
         "wall_s": wall,
         "realtime_factor": sc.duration / wall if wall > 0 else None,
