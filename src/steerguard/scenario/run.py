@@ -23,9 +23,11 @@ def build_controller(scenario: Scenario, kind: str | None = None):
                          f"{', '.join(CONTROLLER_KINDS)}")
     from ..control import make_controller  # lazily: loading a scenario needs no CasADi OCP
 
+    adapt = {} if kind == "none" else {"identify": scenario.identify,
+                                       "prediction": scenario.prediction}
     ctrl = make_controller(kind, vehicle=scenario.vehicle, steering=scenario.steering,
                            mpc=scenario.mpc, safety=scenario.safety, road=scenario.road,
-                           idm=scenario.idm)
+                           idm=scenario.idm, **adapt)
     if not hasattr(ctrl, "kind"):
         try:
             ctrl.kind = kind

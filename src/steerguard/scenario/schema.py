@@ -16,7 +16,8 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     duration = 5.0             # s; required for a lane change
     behaviour = "compliant"    # "compliant" or "stiff"
     # also: amplitude (rad), threshold (Nm), reaction_time (s), blend_time (s), stiff_gain,
-    # stiff_damping, lk_bandwidth (rad/s), lk_damping, align_comp
+    # stiff_damping, lk_bandwidth (rad/s), lk_damping, align_comp, J (kg m^2), b (Nm s/rad),
+    # k (Nm/rad) of the arms, cocontraction (1/Nm), cocontraction_time (s)
     [[targets]]                # any number; TargetSpec
     lane = 1                   # required, int, an existing lane relative to the EV's
     gap = -48.2                # required, m, CoG to CoG at t = 0; negative = behind
@@ -25,6 +26,8 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     reacts = true              # bool
     [controller]
     kind = "rti"               # "rti", "exact" or "none"
+    identify = false           # identify J_eq, b_eq, k_eq online (issue 6)
+    prediction = "paper"       # "paper" (the paper's (7)) or "intent" (driver torque carried)
     # parameter overrides, each a table mapping to the dataclass's fields:
     [vehicle] [steering] [idm] [mpc] [safety] [plant]
 
@@ -65,6 +68,7 @@ __all__ = [
 ]
 
 CONTROLLER_KINDS = ("rti", "exact", "none")
+PREDICTIONS = ("paper", "intent")
 
 # Parameter sections: TOML table name -> Scenario field / dataclass.
 _PARAM_SECTIONS: tuple[tuple[str, type], ...] = (
@@ -98,6 +102,10 @@ class Scenario:
     """Target vehicles at t = 0."""
     controller: str = "rti"
     """Controller kind: "rti", "exact" or "none"."""
+    identify: bool = False
+    """Whether the controller identifies J_eq, b_eq, k_eq online ([controller] identify)."""
+    prediction: str = "paper"
+    """Prediction model: "paper" or "intent" ([controller] prediction)."""
     road: RoadParams = field(default_factory=RoadParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     steering: SteeringParams = field(default_factory=SteeringParams)
@@ -120,6 +128,9 @@ class Scenario:
         if self.controller not in CONTROLLER_KINDS:
             raise ScenarioError(f"{src}: controller.kind = {self.controller!r}: expected one "
                                 f"of {CONTROLLER_KINDS}")
+        if self.prediction not in PREDICTIONS:
+            raise ScenarioError(f"{src}: controller.prediction = {self.prediction!r}: expected "
+                                f"one of {PREDICTIONS}")
         lo, hi = -self.road.lanes_right, self.road.lanes_left
         for i, t in enumerate(self.targets):
             if not has_lane(self.road, t.lane):
@@ -238,15 +249,19 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
                     for i, t in enumerate(raw_targets))
 
     ctl = d.get("controller", {})
-    if not isinstance(ctl, dict) or set(ctl) - {"kind"}:
-        bad = sorted(set(ctl) - {"kind"})[0] if isinstance(ctl, dict) else ""
+    ctl_keys = {"kind", "identify", "prediction"}
+    if not isinstance(ctl, dict) or set(ctl) - ctl_keys:
+        bad = sorted(set(ctl) - ctl_keys)[0] if isinstance(ctl, dict) else ""
         raise ScenarioError(f"{src}: controller{'.' + bad if bad else ''}: unknown key; "
-                            "expected a table with kind")
+                            "expected a table with kind, identify, prediction")
     kind = _coerce(src, "controller.kind", ctl.get("kind", "rti"), str)
+    identify = _coerce(src, "controller.identify", ctl.get("identify", False), bool)
+    prediction = _coerce(src, "controller.prediction", ctl.get("prediction", "paper"), str)
 
     params = {sec: _build(cls, d.get(sec, {}), src, sec) for sec, cls in _PARAM_SECTIONS}
     return Scenario(name=name, duration=duration, ego_speed=speed, driver=driver,
-                    targets=targets, controller=kind, description=description, source=src,
+                    targets=targets, controller=kind, identify=identify, prediction=prediction,
+                    description=description, source=src,
                     **params)
 
 
@@ -263,7 +278,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
     out["ego"] = {"speed": sc.ego_speed}
     out["driver"] = _table(sc.driver)
     out["targets"] = [_table(t) for t in sc.targets]
-    out["controller"] = {"kind": sc.controller}
+    out["controller"] = {"kind": sc.controller, "identify": sc.identify,
+                         "prediction": sc.prediction}
     for sec, _ in _PARAM_SECTIONS:
         out[sec] = _table(getattr(sc, sec))
     return out
