@@ -20,6 +20,7 @@ from ..control.constraints import box_extent
 from ..params import MPCParams, RoadParams, SafetyParams, VehicleParams
 from ..record.log import RunLog, write_atomic
 from ..road import lane_span
+from .measures import lane_measures, lateral_iso, torque_measures
 
 __all__ = ["summarize", "write_summary", "rectangle_distance", "SUMMARY_KEYS",
            "INTERVENTION_NM"]
@@ -100,6 +101,12 @@ def summarize(log: RunLog) -> dict:
     plus: final_ey_m, final_lane, lane_change_completed, intervention_end_s (last time
     |tau_c| > 0.05 Nm), max_abs_theta_rad, duration_s, n_targets, yield_s (when the
     simulated driver gave up).
+    and the measures of :mod:`steerguard.analysis.measures` (definitions there):
+    min_ttc_s, min_headway_s and per TV tv{i}_min_ttc_s, tv{i}_min_headway_s (while
+    sharing its lane); box_entry, max_box_depth_m, box_clearance_m; max_abs_ay_mps2,
+    max_abs_jerk_mps3, ay_exceeded, jerk_exceeded (ISO 11270 / UN R79 evaluation);
+    intervention_s, torque_integral_nms, peak_conflict_nm, torque_limit_s, rate_limit_s;
+    start_lane_depth_m, start_ey_rate_m_s, start_time_to_box_s (at the intervention start).
     """
     vp = _params(log, "vehicle", VehicleParams)
     road = _params(log, "road", RoadParams)
@@ -143,7 +150,7 @@ def summarize(log: RunLog) -> dict:
     target = 0
     if drv.get("maneuver") == "lane-change":
         target = 1 if drv.get("direction", "left") == "left" else -1
-    return {
+    out = {
         "scenario": log.meta.get("scenario", ""),
         "controller": kind,
         "collision": collision,
@@ -166,6 +173,11 @@ def summarize(log: RunLog) -> dict:
         "n_targets": log.n_tv,
         "yield_s": _none_if_nan(log.meta.get("driver", {}).get("yield_s")),
     }
+    # Safety and comfort measures (issue 4), defined in .measures.
+    out.update(lateral_iso(t, vx, log.column("vy"), log.column("r")))
+    out.update(torque_measures(log, mpc, dt, INTERVENTION_NM))
+    out.update(lane_measures(log, vp, road, safety, act))
+    return out
 
 
 def write_summary(log: RunLog, folder: str | Path) -> dict:
