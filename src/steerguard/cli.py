@@ -3,6 +3,7 @@
 ::
 
     steerguard run SCENARIO [--no-assist] [--controller rti|exact|none] [--out DIR]
+                            [--traffic ours|sumo]
     steerguard scenarios
     steerguard plot DIR
     steerguard demo [--out DIR]
@@ -64,11 +65,17 @@ def _load(name: str):
         raise _UsageError(str(e)) from None
 
 
-def _run_one(sc, kind: str, out: Path | None) -> dict:
+def _run_one(sc, kind: str, out: Path | None, traffic: str = "ours") -> dict:
     from .analysis.metrics import summarize, write_summary
     from .scenario import run_scenario
 
-    log = run_scenario(sc, kind)
+    try:
+        log = run_scenario(sc, kind, traffic=traffic)
+    except (RuntimeError, ValueError) as e:
+        if traffic == "ours":
+            raise
+        # SUMO missing, or a scenario it cannot express (a TV that ignores the EV).
+        raise _UsageError(f"--traffic {traffic}: {e}") from None
     if out is None:
         return summarize(log)
     log.save(out)
@@ -90,8 +97,10 @@ def cmd_run(args) -> int:
     sc = _load(args.scenario)
     kind = "none" if args.no_assist else (args.controller or sc.controller)
     out = Path(args.out) if args.out else None
-    summary = _run_one(sc, kind, out)
-    print(f"{sc.name} ({kind})" + (f" -> {out}" if out else ""))
+    traffic = getattr(args, "traffic", "ours")
+    summary = _run_one(sc, kind, out, traffic)
+    label = kind if traffic == "ours" else f"{kind}, {traffic} traffic"
+    print(f"{sc.name} ({label})" + (f" -> {out}" if out else ""))
     _print_summary(summary)
     return 0
 
@@ -164,6 +173,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=_KINDS, default=None,
                    help="controller kind (default: the scenario's [controller] kind)")
     p.add_argument("--out", metavar="DIR", help="output folder for the run's files")
+    p.add_argument("--traffic", choices=("ours", "sumo"), default="ours",
+                   help="who drives the TVs: our IDM (default) or Eclipse SUMO's (extra "
+                        "sumo: pip install 'steerguard[sumo]')")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios, one a line",

@@ -11,7 +11,10 @@ from ..record.log import RunLog
 from ..sim.loop import simulate
 from .schema import CONTROLLER_KINDS, Scenario
 
-__all__ = ["build_controller", "run_scenario"]
+__all__ = ["build_controller", "run_scenario", "traffic_model", "TRAFFIC_MODELS"]
+
+TRAFFIC_MODELS = ("ours", "sumo")
+"""Who drives the TVs: the simulator's own IDM, or Eclipse SUMO (adapters.traffic_sim)."""
 
 
 def build_controller(scenario: Scenario, kind: str | None = None):
@@ -36,12 +39,34 @@ def build_controller(scenario: Scenario, kind: str | None = None):
     return ctrl
 
 
-def run_scenario(scenario: Scenario, kind: str | None = None, controller=None) -> RunLog:
+def traffic_model(name: str = "ours"):
+    """The traffic factory for :func:`~steerguard.sim.loop.simulate` named ``name``:
+    "ours" (``None``, the simulator's own IDM traffic) or "sumo" (Eclipse SUMO, extra
+    ``sumo``). Raises ``ValueError`` for an unknown name and ``RuntimeError`` when SUMO is
+    not installed."""
+    if name not in TRAFFIC_MODELS:
+        raise ValueError(f"unknown traffic model {name!r}: expected one of "
+                         f"{', '.join(TRAFFIC_MODELS)}")
+    if name == "ours":
+        return None
+    from ..adapters.traffic_sim import sumo_available, sumo_traffic  # optional extra
+
+    why = sumo_available()
+    if why is not None:
+        raise RuntimeError(f"SUMO traffic is not available: {why}")
+    return sumo_traffic
+
+
+def run_scenario(scenario: Scenario, kind: str | None = None, controller=None,
+                 traffic: str = "ours") -> RunLog:
     """Simulate ``scenario`` with ``controller``, or else one built for ``kind`` (default:
-    the scenario's controller kind). The log's meta records the kind."""
+    the scenario's controller kind), with the TVs driven by ``traffic`` (see
+    :func:`traffic_model`). The log's meta records the kind and the traffic model."""
     kind = scenario.controller if kind is None else kind
+    factory = traffic_model(traffic)
     ctrl = build_controller(scenario, kind) if controller is None else controller
-    log = simulate(scenario, ctrl)
+    log = simulate(scenario, ctrl, traffic=factory)
     if controller is None:
         log.meta["controller"] = kind
+    log.meta["traffic"] = traffic
     return log
