@@ -2,7 +2,7 @@
 
 ::
 
-    steerguard run SCENARIO [--no-assist] [--controller rti|exact|none] [--out DIR]
+    steerguard run SCENARIO [--no-assist] [--controller rti|exact|none|angle-mpc] [--out DIR]
                             [--traffic ours|sumo]
     steerguard scenarios
     steerguard plot DIR
@@ -23,7 +23,7 @@ from pathlib import Path
 
 __all__ = ["main"]
 
-_KINDS = ("rti", "exact", "none")
+_KINDS = ("rti", "exact", "none", "angle-mpc")
 
 
 class _UsageError(Exception):

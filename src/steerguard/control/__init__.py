@@ -9,10 +9,12 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..params import MPCParams
+from .angle_mpc import AngleMPC, AngleMPCParams
 from .base import Controller, NullController
 from .mpc import TorqueMPC
 
-__all__ = ["Controller", "NullController", "TorqueMPC", "make_controller", "CONTROLLER_KINDS"]
+__all__ = ["Controller", "NullController", "TorqueMPC", "AngleMPC", "AngleMPCParams",
+           "make_controller", "CONTROLLER_KINDS"]
 
 
 def _null(mpc: MPCParams = MPCParams(), **_ignored) -> NullController:
@@ -20,10 +22,19 @@ def _null(mpc: MPCParams = MPCParams(), **_ignored) -> NullController:
     return NullController(mpc)
 
 
+def _angle(identify: bool = False, prediction: str = "paper", **kw) -> AngleMPC:
+    # The angle MPC has no column model (7) in its OCP, so the torque MPC's adaptations
+    # (online identification, intent prediction) do not apply; accepted so that one
+    # scenario can be run with every kind.
+    del identify, prediction
+    return AngleMPC(**kw)
+
+
 _FACTORIES: dict[str, Callable[..., Controller]] = {
     "rti": lambda **kw: TorqueMPC(solver="rti", **kw),
     "exact": lambda **kw: TorqueMPC(solver="exact", **kw),
     "none": _null,
+    "angle-mpc": _angle,
 }
 
 CONTROLLER_KINDS: tuple[str, ...] = tuple(_FACTORIES)
@@ -36,9 +47,11 @@ def make_controller(kind: str, **params) -> Controller:
     Parameters
     ----------
     kind : ``"rti"`` (TorqueMPC, real-time iteration), ``"exact"`` (TorqueMPC, IPOPT to
-        convergence) or ``"none"`` (NullController, no assistance).
+        convergence), ``"none"`` (NullController, no assistance) or ``"angle-mpc"``
+        (AngleMPC: steering-angle MPC plus a low-level torque loop, the baseline).
     **params : keyword arguments of :class:`TorqueMPC` (``vehicle``, ``mpc``, ...); the
-        null controller uses only ``mpc``.
+        null controller uses only ``mpc``; the angle MPC ignores ``identify`` and
+        ``prediction`` and takes ``angle`` (:class:`AngleMPCParams`) besides.
 
     Raises
     ------

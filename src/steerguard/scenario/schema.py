@@ -25,7 +25,7 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     desired_speed = 20.0       # m/s; defaults to speed
     reacts = true              # bool
     [controller]
-    kind = "rti"               # "rti", "exact" or "none"
+    kind = "rti"               # "rti", "exact", "none" or "angle-mpc" (baseline)
     identify = false           # identify J_eq, b_eq, k_eq online (issue 6)
     prediction = "paper"       # "paper" (the paper's (7)) or "intent" (driver torque carried)
     # parameter overrides, each a table mapping to the dataclass's fields:
@@ -67,7 +67,7 @@ __all__ = [
     "read_scenario",
 ]
 
-CONTROLLER_KINDS = ("rti", "exact", "none")
+CONTROLLER_KINDS = ("rti", "exact", "none", "angle-mpc")
 PREDICTIONS = ("paper", "intent")
 
 # Parameter sections: TOML table name -> Scenario field / dataclass.
@@ -101,7 +101,7 @@ class Scenario:
     targets: tuple[TargetSpec, ...] = ()
     """Target vehicles at t = 0."""
     controller: str = "rti"
-    """Controller kind: "rti", "exact" or "none"."""
+    """Controller kind: "rti", "exact", "none" or "angle-mpc"."""
     identify: bool = False
     """Whether the controller identifies J_eq, b_eq, k_eq online ([controller] identify)."""
     prediction: str = "paper"

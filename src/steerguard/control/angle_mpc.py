@@ -1,0 +1,421 @@
+"""Baseline: a steering-*angle* MPC followed by a low-level torque loop (issue 4, item 4).
+
+This is the architecture the paper argues against (Gray et al. 2013, as cited by Ercan et
+al.: "the authors use a low-level controller to calculate corrective torque reference. This
+controller needs to be tuned so that the magnitude and rate of the corrective torque feels
+comfortable"). It exists so that a comparison can show what planning the torque itself buys.
+
+Upper level: minimal-intervention MPC in the angle domain
+    The same bicycle model (1)-(4) (:func:`steerguard.models.bicycle_rhs`, one source) with
+    the road-wheel angle as input, the same soft lateral bounds (10), (13e) from
+    :func:`steerguard.control.constraints.lateral_bounds`, the same horizon and Ts. Written
+    in the correction ``v_i = delta_i - delta_drv``, where ``delta_drv`` is the driver's own
+    road-wheel angle held over the horizon::
+
+        min  sum_i Q v_i^2 + R (v_i - v_{i-1})^2 + M eps                    (13a) in angle
+        s.t. xi_{i+1} = xi_i + Ts f(xi_i, delta_drv + v_i, kappa_i)           (13b), (1)-(4)
+             |v_i| <= AngleMPCParams.dv_max                                  (13c) in angle
+             |v_i - v_{i-1}| <= AngleMPCParams.ddelta_max Ts                 (13d) in angle
+             ey_min,i+1 - eps <= ey_i+1 <= ey_max,i+1 + eps, eps >= 0        (13e), (13f)
+
+    so that when the driver's motion is safe the optimum is ``v = 0``: no intervention.
+    ``delta_drv`` is estimated as the measured angle less the steady deflection the last
+    applied torque causes on the arms per (7): ``(theta - tau_applied / k_eq) / i_s``
+    (without this the MPC would take its own push for the driver's wish and let go every
+    other solve). Solved like :class:`~steerguard.control.mpc.TorqueMPC`'s ``"rti"``:
+    condensed single shooting, one Gauss-Newton step, qpOASES, the shift, rollout,
+    linearisation and QP in one CasADi ``Function``.
+
+Lower level: the torque loop (the part the paper criticises)
+    ``tau_k = Kp (theta_ref,k - theta_k) + Kd (theta_ref_dot,k - theta_dot_k)`` with
+    ``theta_ref,k = i_s delta_k`` from the angle plan and ``theta_ref_dot,k`` its difference
+    per Ts, once per move (Ts = 0.1 s), then clipped to the torque and rate limits of
+    :class:`~steerguard.params.MPCParams` (+-5 Nm, +-5 Nm/s). It acts only while the plan
+    corrects the driver (``|v_0| > deadband``); otherwise it ramps to zero torque. No
+    static feed-forward: the one (7) suggests, ``k_eq theta_ref``, assumes the arms hold
+    the wheel at zero; around the driver's own angle it is ``k_eq (theta_ref - theta_drv)``,
+    which is the P term with Kp = k_eq, so Kp includes it.
+
+    A production low-level loop runs on the EPS ECU at 1 kHz on the measured angle. The
+    controller protocol here gives one measurement per solve (T_mpc = 0.2 s), so the loop
+    is evaluated at the moves' rate: the first move on the measured state, the later ones
+    on the state the column model (7) (arms around ``theta_drv``) predicts under the
+    torques before. Its gains are held modest for that reason (a 10 Hz sampled PD on a
+    J = 0.5 kg m^2 column goes unstable near Kp = 60 Nm/rad); a faster loop could track more
+    stiffly, and would saturate the rate limit sooner still.
+
+Tuning (defaults)
+    Q, R = 1e5 [1/rad^2]: the torque MPC's Q = R = 10 [1/Nm^2] mapped through the steady
+    state of (7), ``delta = tau / (k_eq i_s)`` (1 Nm <-> 0.01 rad), so both MPCs weigh an
+    intervention alike; M = 1e4 as in Table 3. ``dv_max`` = 0.05 rad and ``ddelta_max`` =
+    0.05 rad/s are what 5 Nm and 5 Nm/s give on those arms in steady state: the angle plan
+    asks, in steady state, only for what the torque limits can deliver. Kp = 20 Nm/rad,
+    Kd = 2 Nm s/rad: a well-damped column (about 0.7 with b_eq) that tracks 76 % of a step
+    in steady state; the deadband 1e-3 rad road-wheel (0.9 deg at the steering wheel).
+
+``StepInfo.plan_u`` holds *torques* [Nm]: the low-level loop's torques along the angle
+plan, predicted with (7), so logs and plots read the same unit for every controller; the
+moves are its first ``T_mpc / Ts`` entries. ``plan_x`` is the 8-state layout of
+:class:`~steerguard.state.X` with ``theta = i_s delta`` of the angle plan and
+``theta_dot`` its difference per Ts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..models.bicycle import bicycle_rhs
+from ..params import (
+    IDMParams,
+    MPCParams,
+    RoadParams,
+    SafetyParams,
+    SteeringParams,
+    VehicleParams,
+    _check,
+    _check_finite,
+    _nonnegative,
+    _positive,
+)
+from ..state import NX, NXI, Command, Observation, StepInfo, X
+from .constraints import lateral_bounds
+from .mpc import _quiet_stdout, _Result, _shift
+
+__all__ = ["AngleMPCParams", "AngleMPC"]
+
+
+@dataclass(frozen=True)
+class AngleMPCParams:
+    """Settings of the angle MPC and its low-level torque loop (module docstring)."""
+
+    Q: float = 1.0e5
+    """Weight on the correction (delta_i - delta_drv)^2 [1/rad^2]."""
+    R: float = 1.0e5
+    """Weight on the correction's change per step [1/rad^2]."""
+    M: float = 1.0e4
+    """Linear penalty on the slack of the lateral bounds [1/m]."""
+    dv_max: float = 0.05
+    """Largest road-wheel angle correction |delta - delta_drv| [rad]."""
+    ddelta_max: float = 0.05
+    """Road-wheel angle rate limit of the plan [rad/s]."""
+    Kp: float = 20.0
+    """Low-level loop: proportional gain on the steering-wheel angle error [Nm/rad]."""
+    Kd: float = 2.0
+    """Low-level loop: derivative gain on the steering-wheel rate error [Nm s/rad]."""
+    deadband: float = 1.0e-3
+    """Correction |delta_0 - delta_drv| below which the torque loop is off [rad]."""
+    compensate_torque: bool = True
+    """Estimate the driver's angle as theta - tau_applied / k_eq (else the measured theta)."""
+    one_sided: bool = True
+    """The loop's torque never opposes the plan's correction (no push toward the danger
+    when the driver out-steers the reference); False: a plain PD servo."""
+    substeps: int = 10
+    """Euler substeps of (7) per Ts when the loop predicts the column [-]."""
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        _nonnegative(self, "Q", "R", "M", "Kp", "Kd", "deadband")
+        _positive(self, "dv_max", "ddelta_max")
+        _check(self, "substeps", isinstance(self.substeps, int)
+               and not isinstance(self.substeps, bool) and self.substeps >= 1,
+               "an integer >= 1")
+
+
+class _AngleRTI:
+    """One Gauss-Newton RTI step on the condensed angle problem, qpOASES, one CasADi call.
+
+    ``w = [v_0..v_{N-1}, eps]``; ``p = [xi_0 (6), delta_drv, v_{-1}, kappa (N), ey_min_1..N,
+    ey_max_1..N]``.
+    """
+
+    def __init__(self, vehicle: VehicleParams, mpc: MPCParams, ap: AngleMPCParams,
+                 sqp_steps: int = 1) -> None:
+        if sqp_steps < 1:
+            raise ValueError(f"sqp_steps = {sqp_steps!r}: expected an integer >= 1")
+        N, Ts, m = mpc.N, mpc.Ts, mpc.moves_per_solve
+        self.N, self.sqp_steps = N, int(sqp_steps)
+        nw = N + 1
+        self.n_p = NXI + 2 + 3 * N
+
+        # Condensed rollout (13b) with the angle as input, SX.
+        V = ca.SX.sym("v", N)
+        xi0 = ca.SX.sym("xi0", NXI)
+        d_drv = ca.SX.sym("delta_drv")
+        kap = ca.SX.sym("kappa", N)
+        xs = [xi0]
+        for i in range(N):
+            xs.append(xs[-1] + Ts * bicycle_rhs(xs[-1], d_drv + V[i], kap[i], vehicle))  # (13b)
+        XI = ca.horzcat(*xs)
+        ey = XI[X.EY, 1:].T
+        self.rollout = ca.Function("angle_rollout", [xi0, d_drv, V, kap], [XI])
+        lin = ca.Function("angle_ey_lin", [V, xi0, d_drv, kap], [ey, ca.jacobian(ey, V)])
+
+        # Constant Hessian (13a): 2 (Q I + R D^T D), 1e-6 on the slack (see mpc._RTISolver).
+        D = np.eye(N) - np.eye(N, k=-1)
+        H = np.zeros((nw, nw))
+        H[:N, :N] = 2.0 * (ap.Q * np.eye(N) + ap.R * D.T @ D)
+        H[N, N] = 1e-6
+        H = ca.DM(H)
+        Jsym = ca.MX.sym("J", lin.sparsity_out(1))
+        one = ca.MX.ones(N, 1)
+        A_expr = ca.vertcat(
+            ca.horzcat(ca.MX(ca.DM(D)), ca.MX(N, 1)),  # (13d)
+            ca.horzcat(Jsym, one),  # (13e) lower, linearised
+            ca.horzcat(-Jsym, one),  # (13e) upper, linearised
+        )
+        A_fn = ca.Function("A", [Jsym], [A_expr])
+        with _quiet_stdout():
+            qp = ca.conic("angle_qp", "qpoases", {"h": H.sparsity(), "a": A_expr.sparsity()},
+                          {"printLevel": "none", "error_on_fail": True, "sparse": False})
+
+        w_prev = ca.MX.sym("w_prev", nw)
+        p = ca.MX.sym("p", self.n_p)
+        xi = p[:NXI]
+        dd = p[NXI]
+        v_prev = p[NXI + 1]
+        k0 = NXI + 2
+        kappa, lb, ub = p[k0:k0 + N], p[k0 + N:k0 + 2 * N], p[k0 + 2 * N:k0 + 3 * N]
+        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))  # shift (SPEC 9)
+        w = ca.vertcat(U, 0.0)
+        e0 = ca.DM.zeros(N)
+        e0[0] = 1.0
+        gvec = ca.vertcat(-2.0 * ap.R * v_prev * e0, ap.M)  # linear part of (13a)
+        rate = ap.ddelta_max * Ts
+        lbx = np.append(np.full(N, -ap.dv_max), 0.0)  # (13c), eps >= 0
+        ubx = np.append(np.full(N, ap.dv_max), np.inf)
+        inf = ca.DM.inf(N)
+        for _ in range(self.sqp_steps):
+            ey_bar, J = lin(w[:N], xi, dd, kappa)
+            c = ey_bar - ca.mtimes(J, w[:N])  # ey(V) ~ c + J V
+            sol = qp(h=H, g=gvec, a=A_fn(J),
+                     lba=ca.vertcat(-rate + v_prev * e0, lb - c, c - ub),  # (13d), (13e)
+                     uba=ca.vertcat(rate + v_prev * e0, inf, inf),
+                     lbx=lbx, ubx=ubx, x0=w)
+            w = sol["x"]
+        Vw = w[:N]
+        cost = (ap.Q * ca.sumsqr(Vw) + ap.R * ca.sumsqr(Vw - ca.vertcat(v_prev, Vw[:-1]))
+                + ap.M * w[N])  # (13a)
+        XIo = self.rollout(xi, dd, Vw, kappa)
+        self._fn = ca.Function("angle_rti_step", [w_prev, p],
+                               [ca.vertcat(w, cost, ca.vec(XIo))])
+        self._nw = nw
+        z = np.zeros(self.n_p)
+        z[X.VX] = 10.0
+        z[k0 + N:k0 + 2 * N], z[k0 + 2 * N:] = -1.0, 1.0
+        with _quiet_stdout():  # warm-up: the QP memory (and its banner) now
+            self._fn(np.zeros(nw), z)
+
+    def pack(self, xi0, delta_drv: float, v_prev: float, kappa, ey_min, ey_max) -> np.ndarray:
+        """Parameter vector from its parts (see the class docstring)."""
+        N = self.N
+        out = np.empty(self.n_p)
+        out[:NXI] = xi0
+        out[NXI] = delta_drv
+        out[NXI + 1] = v_prev
+        k0 = NXI + 2
+        out[k0:k0 + N] = np.broadcast_to(kappa, (N,))
+        out[k0 + N:k0 + 2 * N] = ey_min
+        out[k0 + 2 * N:] = ey_max
+        return out
+
+    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
+        """One RTI step from the previous (unshifted) plan ``w_prev``; plan_x is xi only."""
+        out = np.asarray(self._fn(w_prev, p)).ravel()
+        nw = self._nw
+        return _Result(out[:nw], float(out[nw]), self.sqp_steps, True, "",
+                       out[nw + 1:].reshape(self.N + 1, NXI))
+
+
+class AngleMPC:
+    """Angle MPC plus low-level torque loop: the baseline the paper argues against.
+
+    Parameters
+    ----------
+    vehicle, steering : prediction-model parameters (steering: ratio i_s and the column (7)
+        the low-level loop predicts with).
+    mpc : horizon, Ts, T_mpc, and the torque and torque-rate limits of the output.
+    safety, road, idm : the lateral bounds (10), as for :class:`TorqueMPC`.
+    angle : settings of the angle MPC and the torque loop.
+    sqp_steps : Gauss-Newton steps per solve [-].
+    fail_hook : optional callable, called once per solve; when it returns True the solver's
+        output is discarded as if it had failed (fault injection).
+
+    Notes
+    -----
+    Implements the controller protocol like :class:`TorqueMPC`: ``mpc.moves_per_solve``
+    torques per step, each held ``mpc.Ts``, within the torque and rate limits whatever the
+    solver did; on a solver failure the previous angle plan, shifted, while it lasts, then a
+    ramp to zero torque.
+    """
+
+    kind = "angle-mpc"
+
+    def __init__(
+        self,
+        vehicle: VehicleParams = VehicleParams(),
+        steering: SteeringParams = SteeringParams(),
+        mpc: MPCParams = MPCParams(),
+        safety: SafetyParams = SafetyParams(),
+        road: RoadParams = RoadParams(),
+        idm: IDMParams = IDMParams(),
+        angle: AngleMPCParams = AngleMPCParams(),
+        sqp_steps: int = 1,
+        fail_hook: Callable[[], bool] | None = None,
+    ) -> None:
+        self.vehicle, self.steering, self.mpc = vehicle, steering, mpc
+        self.safety, self.road, self.idm, self.angle = safety, road, idm, angle
+        self.fail_hook = fail_hook
+        self._solver = _AngleRTI(vehicle, mpc, angle, sqp_steps)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan, the warm start and the last move (a new run)."""
+        self._plan = np.zeros(self.mpc.N + 1)  # [v_0..v_{N-1}, eps] [rad, m]
+        self._remaining = 0
+        self._last_move = 0.0
+
+    # -- final guard (13c), (13d) --------------------------------------------------------
+
+    def _guard(self, moves: np.ndarray, u_prev: float) -> np.ndarray:
+        """Each torque within the rate limit of the one before, then within the torque
+        limits (the absolute limit wins); NaN becomes the previous move."""
+        mp = self.mpc
+        out = np.empty(len(moves))
+        prev = u_prev
+        for k, u in enumerate(moves):
+            u = prev if not math.isfinite(u) else u
+            u = min(max(u, prev + mp.dtau_min * mp.Ts), prev + mp.dtau_max * mp.Ts)  # (13d)
+            u = min(max(u, mp.tau_min), mp.tau_max)  # (13c)
+            out[k] = prev = u
+        return out
+
+    def _ramp(self, u_prev: float, n: int) -> np.ndarray:
+        """``n`` torques toward zero as fast as the rate limit allows."""
+        return self._guard(np.zeros(n), u_prev)
+
+    # -- the low-level torque loop -------------------------------------------------------
+
+    def _torque_loop(self, theta_ref: np.ndarray, theta: float, theta_dot: float,
+                     theta_drv: float, u_prev: float, direction: float) -> np.ndarray:
+        """Torques of the PD loop along ``theta_ref`` (one per Ts) [Nm], each clipped by
+        the guard; the column between moves is predicted by (7) around ``theta_drv``.
+        ``direction`` is the sign of the plan's correction (for ``one_sided``)."""
+        ap, sp, mp = self.angle, self.steering, self.mpc
+        h = mp.Ts / ap.substeps
+        out = np.empty(theta_ref.size)
+        th, thd, prev, ref_prev = theta, theta_dot, u_prev, theta
+        for k, ref in enumerate(theta_ref):
+            ref_dot = (ref - ref_prev) / mp.Ts
+            tau = ap.Kp * (ref - th) + ap.Kd * (ref_dot - thd)
+            if ap.one_sided and tau * direction < 0.0:
+                tau = 0.0
+            tau = self._guard(np.array([tau]), prev)[0]
+            out[k] = prev = tau
+            ref_prev = ref
+            for _ in range(ap.substeps):  # (7), the arms around the driver's angle
+                thdd = (tau - sp.b_eq * thd - sp.k_eq * (th - theta_drv)) / sp.J_eq
+                th, thd = th + h * thd, thd + h * thdd
+        return out
+
+    # -- the step ------------------------------------------------------------------------
+
+    def step(self, obs: Observation) -> Command:
+        """One solve of the angle MPC, then the torque loop along its plan.
+
+        Parameters
+        ----------
+        obs : Observation
+            Measured state, curvature [1/m], targets, whether the assistance is on, and
+            the torque the EPS applied last [Nm] (NaN when unknown).
+
+        Returns
+        -------
+        Command
+            ``mpc.moves_per_solve`` torques [Nm], each held ``mpc.Ts`` [s], and a
+            :class:`~steerguard.state.StepInfo` (``plan_u`` in Nm, see the module docstring).
+        """
+        mp, ap, sp = self.mpc, self.angle, self.steering
+        N, m = mp.N, mp.moves_per_solve
+        u_prev = obs.tau_applied if math.isfinite(obs.tau_applied) else self._last_move
+        if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
+            self._plan, self._remaining = np.zeros(N + 1), 0
+            return self._finish(self._ramp(u_prev, m), u_prev,
+                                StepInfo("inactive", message="assistance switched off"))
+
+        zeta0 = np.asarray(obs.state, dtype=float)
+        theta, theta_dot = float(zeta0[X.THETA]), float(zeta0[X.THETA_DOT])
+        # The driver's own angle: the measured one less what our torque deflects (7).
+        push = u_prev / sp.k_eq if ap.compensate_torque and sp.k_eq > 0 else 0.0
+        theta_drv = theta - push
+        delta_drv = theta_drv / sp.ratio
+        v_prev = (theta - theta_drv) / sp.ratio
+        b = lateral_bounds(
+            float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX]), obs.targets, N, mp.Ts,
+            self.road, self.vehicle, self.safety, self.idm,
+        )
+        p = self._solver.pack(zeta0[:NXI], delta_drv, v_prev, obs.kappa, b.ey_min[1:],
+                              b.ey_max[1:])
+        kappa = p[NXI + 2:NXI + 2 + N]
+
+        t0 = time.perf_counter()
+        try:
+            res = self._solver.solve(p, self._plan)
+        except RuntimeError as exc:  # CasADi raises on a failed QP / evaluation error
+            res = _Result(np.full(N + 1, np.nan), math.nan, 0, False,
+                          f"solver error: {str(exc).strip().splitlines()[-1]}")
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+
+        failure = ""
+        if not res.ok:
+            failure = res.message or "solver failed"
+        elif not np.all(np.isfinite(res.w)):
+            failure = "non-finite solver output"
+        elif self.fail_hook is not None and self.fail_hook():
+            failure = "fault injected by fail_hook"
+
+        if not failure:
+            self._plan, self._remaining = res.w.copy(), N
+            V, xi_plan, status = res.w[:N], res.plan_x, "ok"
+            kw = dict(iterations=res.iterations, cost=res.cost, slack=float(res.w[N]),
+                      message=res.message)
+        else:
+            self._remaining -= m
+            if self._remaining < m:
+                self._plan, self._remaining = np.zeros(N + 1), 0
+                info = StepInfo(
+                    "fallback-ramp", iterations=res.iterations, slack=math.nan,
+                    solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max,
+                    message=f"{failure}; no previous plan left, ramping to zero torque")
+                return self._finish(self._ramp(u_prev, m), u_prev, info)
+            self._plan = _shift(self._plan, m, N)
+            V = self._plan[:N].copy()
+            xi_plan = np.asarray(self._solver.rollout(zeta0[:NXI], delta_drv, V, kappa)).T
+            status = "fallback-shift"
+            kw = dict(iterations=res.iterations, slack=math.nan,
+                      message=f"{failure}; applying the shifted previous plan")
+
+        theta_ref = theta_drv + sp.ratio * V  # i_s delta_i, delta_i = delta_drv + v_i
+        if abs(V[0]) > ap.deadband:
+            plan_u = self._torque_loop(theta_ref, theta, theta_dot, theta_drv, u_prev,
+                                       math.copysign(1.0, V[0]))
+        else:  # the plan does not correct the driver now: no torque
+            plan_u = self._ramp(u_prev, N)
+        plan_x = np.empty((N + 1, NX))
+        plan_x[:, :NXI] = xi_plan
+        plan_x[0, X.THETA:] = theta, theta_dot
+        plan_x[1:, X.THETA] = theta_ref
+        plan_x[1:, X.THETA_DOT] = np.diff(np.concatenate([[theta], theta_ref])) / mp.Ts
+        info = StepInfo(status, solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max,
+                        plan_u=plan_u, plan_x=plan_x, **kw)
+        return self._finish(plan_u[:m], u_prev, info)
+
+    def _finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
+        moves = self._guard(moves, u_prev)  # whatever came before, the limits hold
+        self._last_move = float(moves[-1])
+        return Command(moves=moves, dt=self.mpc.Ts, info=info)
