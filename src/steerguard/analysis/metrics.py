@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control.constraints import box_extent
+from ..control.identification import equivalent_from_plant
 from ..params import MPCParams, RoadParams, SafetyParams, VehicleParams
 from ..record.log import RunLog, write_atomic
 from ..road import lane_span
@@ -177,7 +178,30 @@ def summarize(log: RunLog) -> dict:
     out.update(lateral_iso(t, vx, log.column("vy"), log.column("r")))
     out.update(torque_measures(log, mpc, dt, INTERVENTION_NM))
     out.update(lane_measures(log, vp, road, safety, act))
+    out.update(adaptation(log))
     return out
+
+
+def adaptation(log: RunLog) -> dict:
+    """The online identification's summary keys (issue 6).
+
+    Returns
+    -------
+    dict
+        identified : the controller's estimate ``{"J_eq", "b_eq", "k_eq"}`` at the end of
+            the run [kg m^2, Nm s/rad, Nm/rad]; None when it does not identify
+        true_eq : the simulated plant's equivalent values of (7), ``J_s + J_dr``,
+            ``b_s + b_dr``, ``k_dr`` of the driver's relaxed arms (SPEC section 9); None
+            when the log does not record the arms
+    """
+    arm = log.meta.get("driver", {}).get("arm")
+    plant = log.meta.get("params", {}).get("plant")
+    true_eq = None
+    if arm and plant:
+        J, b, k = equivalent_from_plant(plant["J_s"], plant["b_s"], arm["J"], arm["b"],
+                                        arm["k"])
+        true_eq = {"J_eq": J, "b_eq": b, "k_eq": k}
+    return {"identified": log.meta.get("identified"), "true_eq": true_eq}
 
 
 def write_summary(log: RunLog, folder: str | Path) -> dict:

@@ -177,6 +177,18 @@ class IdentificationParams:
     See :meth:`SteeringIdentifier.probe_torque`."""
     probe_frequency: float = 1.0
     """Frequency of the probing torque [Hz]."""
+    probe_frequency_2: float = 0.0
+    """Frequency of a second tone of the probing torque [Hz]; 0: one tone. One sine only
+    gives the gain and phase at one frequency (two equations for three parameters); two
+    tones determine J_eq, b_eq and k_eq. The two tones share ``probe_amplitude``."""
+    tau_c_max: float = 0.0
+    """Learn only while ``|tau_c|`` is at most this [Nm] (0: no condition). With a probing
+    torque, a value just above ``probe_amplitude`` learns from the probe alone, not from
+    interventions, during which a driver who yields changes his intent (and so d in
+    (7')) by several Nm (measured in the paper case: the fit's k_eq off by -85 %)."""
+    quiet_time: float = 0.0
+    """After ``|tau_c|`` last exceeded ``tau_c_max``, wait this long before learning [s]
+    (the driver's intent settles after an intervention)."""
     max_gap: float = 0.1
     """A gap between measurements longer than this [s] (or a non-increasing time)
     restarts the filters [s]."""
@@ -186,13 +198,16 @@ class IdentificationParams:
             v = getattr(self, f.name)
             if not math.isfinite(v):
                 raise ValueError(f"IdentificationParams.{f.name} = {v!r}: expected a finite number")
+        if self.tau_c_max != 0.0 and not self.tau_c_max >= self.tau_c_min:
+            raise ValueError(f"IdentificationParams.tau_c_max = {self.tau_c_max!r}: expected "
+                             "0 (no condition) or at least tau_c_min")
         for n in ("J_eq_prior", "b_eq_prior", "k_eq_prior", "prior_std_rel", "residual_std",
                   "filter_time", "output_time", "probe_frequency", "max_gap"):
             if getattr(self, n) <= 0:
                 raise ValueError(f"IdentificationParams.{n} = {getattr(self, n)!r}: "
                                  "expected a positive value")
         for n in ("tau_c_min", "theta_dot_min", "speed_min", "info_min", "highpass_time",
-                  "probe_amplitude", "offset_std"):
+                  "probe_amplitude", "offset_std", "probe_frequency_2", "quiet_time", "tau_c_max"):
             if getattr(self, n) < 0:
                 raise ValueError(f"IdentificationParams.{n} = {getattr(self, n)!r}: "
                                  "expected a value >= 0")
@@ -355,6 +370,7 @@ class SteeringIdentifier:
         self._out = self._prior.copy()  # filtered output
         self._t: float | None = None
         self._learn_from = -math.inf
+        self._loud_until = -math.inf
         self._n = 0
         self._confident = False
 
@@ -389,20 +405,33 @@ class SteeringIdentifier:
             # Start (or a gap): restart the filters at rest on this input and wait until
             # their start transient has died out before learning again.
             self._svf.settle(u)
+            self._u_last = u
             self._learn_from = t + 6.0 * p.filter_time
             self._t = t
             self._smooth(0.0)
             return
         dt = t - self._t
         self._t = t
-        self._svf.step(u, dt)
+        # The filter holds each input over the interval that ends now. That is exact for
+        # tau_c (the torque applied over that interval), but th and th' are point samples:
+        # hold their interval mean (trapezoid), or they lead tau_c by half a sample, which
+        # biased k_eq by +20-30 % with a 1-3 Hz excitation (measured).
+        held = u.copy()
+        held[:2] = 0.5 * (u[:2] + self._u_last[:2])
+        self._u_last = u
+        self._svf.step(held, dt)
         g, sg = self._svf.out()
         # Regressor [th'', th', th, -1] filtered alike, and y = G tau_c (7').
         phi = np.array([sg[1], g[1], g[0], -g[3]])[: self._np]
         y = g[2]
+        loud = p.tau_c_max > 0.0 and abs(tau_c) > p.tau_c_max
+        if loud:
+            self._loud_until = t + p.quiet_time
         if (
             t >= self._learn_from
+            and t > self._loud_until
             and abs(tau_c) >= p.tau_c_min
+            and not loud
             and abs(theta_dot) >= p.theta_dot_min
             and (speed is None or speed >= p.speed_min)
         ):
@@ -491,4 +520,8 @@ class SteeringIdentifier:
         a = self.params.probe_amplitude
         if a == 0.0:
             return 0.0
-        return a * math.sin(2.0 * math.pi * self.params.probe_frequency * t)
+        f1, f2 = self.params.probe_frequency, self.params.probe_frequency_2
+        if f2 <= 0.0:
+            return a * math.sin(2.0 * math.pi * f1 * t)
+        # Two tones of half the amplitude each: the sum never exceeds the amplitude.
+        return 0.5 * a * (math.sin(2.0 * math.pi * f1 * t) + math.sin(2.0 * math.pi * f2 * t))

@@ -267,7 +267,8 @@ class TorqueMPC:
     solver : ``"rti"`` (real-time iteration, qpOASES) or ``"exact"`` (IPOPT to convergence).
     sqp_steps : Gauss-Newton steps per solve for ``"rti"`` [-].
     fail_hook : optional callable, called once per solve; when it returns True the solver's
-        output is discarded as if it had failed (fault injection).
+        output is discarded as if it had failed (fault injection). If it has a ``reset()``
+        method, :meth:`reset` calls it (e.g. :class:`steerguard.sim.sensors.SolverFaults`).
     identify : whether to identify J_eq, b_eq, k_eq online and solve with the estimate.
     prediction : ``"paper"`` (the paper's (7), no driver torque) or ``"intent"`` (the
         driver's estimated torque carried over the horizon).
@@ -307,6 +308,8 @@ class TorqueMPC:
         self.identification = (IdentificationParams.from_steering(steering)
                                if identification is None else identification)
         self._identifier = SteeringIdentifier(self.identification) if identify else None
+        self.probe_nm = self.identification.probe_amplitude if identify else 0.0
+        """Amplitude of the probing torque added to every move [Nm] (0: none)."""
         self._intent = IntentEstimator(steering, intent) if prediction == "intent" else None
         self.vehicle, self.steering, self.mpc = vehicle, steering, mpc
         self.safety, self.road, self.idm = safety, road, idm
@@ -324,7 +327,11 @@ class TorqueMPC:
         self._remaining = 0  # real (not padded) moves left in self._plan
         self._last_move = 0.0
         self._solver.reset()
+        reset_hook = getattr(self.fail_hook, "reset", None)
+        if reset_hook is not None:  # a seeded fault injector restarts its sequence per run
+            reset_hook()
         self._t_observed = -math.inf
+        self._last_probe = 0.0
         self._model = self.steering
         self._history: list[tuple[float, float, float, float, bool, float]] = []
         if self._identifier is not None:
@@ -372,6 +379,13 @@ class TorqueMPC:
         confident, and the predicted driver torque w_0 [Nm]."""
         cols = ("t", "J_eq", "b_eq", "k_eq", "confident", "w0")
         return {c: [row[i] for row in self._history] for i, c in enumerate(cols)}
+
+    def _probe(self, t: float) -> np.ndarray:
+        """Probing torque of each move of this solve [Nm] (zeros unless enabled)."""
+        m = self.mpc.moves_per_solve
+        if self._identifier is None or self.probe_nm == 0.0:
+            return np.zeros(m)
+        return np.array([self._identifier.probe_torque(t + k * self.mpc.Ts) for k in range(m)])
 
     def _solve_model(self, obs: Observation):
         """The model (7) and the driver torques ``w`` for this solve."""
@@ -453,6 +467,7 @@ class TorqueMPC:
         if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
             self._plan = np.zeros(N + 1)
             self._remaining = 0
+            self._last_probe = 0.0
             return self._finish(self._ramp(u_prev), u_prev,
                                 StepInfo("inactive", message="assistance switched off"))
 
@@ -462,7 +477,12 @@ class TorqueMPC:
             self.road, self.vehicle, self.safety, self.idm,
         )
         model, w = self._solve_model(obs)
-        p = self.ocp.pack(zeta0, u_prev, obs.kappa, b.ey_min[1:], b.ey_max[1:], model, w)
+        # A probing torque (identification only, off by default) is added to the OCP's
+        # moves, not planned: the OCP's u_{-1} is its own last move, without the probe. The
+        # final guard then holds the sum to the limits (13c), (13d).
+        probe = self._probe(float(obs.t))
+        p = self.ocp.pack(zeta0, u_prev - self._last_probe, obs.kappa, b.ey_min[1:],
+                          b.ey_max[1:], model, w)
 
         t0 = time.perf_counter()
         try:
@@ -492,7 +512,8 @@ class TorqueMPC:
                 solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max, plan_u=w[:N].copy(),
                 plan_x=plan_x, message=res.message,
             )
-            return self._finish(w[:m], u_prev, info)
+            self._last_probe = float(probe[-1])
+            return self._finish(w[:m] + probe, u_prev, info)
 
         # Fallback: the previous plan shifted by the moves applied since, while it lasts.
         self._remaining -= m
@@ -506,9 +527,11 @@ class TorqueMPC:
                 solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max, plan_u=plan_u,
                 plan_x=plan_x, message=f"{failure}; applying the shifted previous plan",
             )
-            return self._finish(plan_u[:m], u_prev, info)
+            self._last_probe = float(probe[-1])
+            return self._finish(plan_u[:m] + probe, u_prev, info)
         self._plan = np.zeros(N + 1)
         self._remaining = 0
+        self._last_probe = 0.0
         info = StepInfo(
             "fallback-ramp", iterations=res.iterations, slack=float("nan"), solve_ms=solve_ms,
             ey_min=b.ey_min, ey_max=b.ey_max,
