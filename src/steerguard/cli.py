@@ -9,6 +9,8 @@
     steerguard demo [--out DIR]
     steerguard bench sim [--json FILE]
     steerguard bench solver [...]
+    steerguard commonroad import FILE.xml --out FILE.toml [driver options]
+    steerguard commonroad export RUNDIR --out FILE.xml [--dt 0.1]
 
 Bad input (an unknown scenario, a malformed scenario file, a missing folder) exits with
 status 2 and a one-line reason on stderr.
@@ -155,6 +157,126 @@ def cmd_bench(args) -> int:
     return solver_main(args.rest)
 
 
+def cmd_commonroad(args) -> int:
+    from .scenario import ScenarioError
+
+    try:
+        from .adapters import commonroad as cr
+        from .sim.driver import DriverParams
+
+        if args.action == "export":
+            out = cr.export_run(args.source, args.out, dt=args.dt)
+            print(f"{args.source} -> {out}")
+            return 0
+        drv = dict(maneuver=args.maneuver, behaviour=args.behaviour)
+        if args.maneuver == "lane-change":
+            drv.update(direction=args.direction, start=args.start,
+                       duration=args.change_duration)
+        opts = cr.ImportOptions(driver=DriverParams(**drv), duration=args.duration,
+                                desired_speed=args.desired_speed, reacts=not args.no_react,
+                                ego_obstacle=args.ego_obstacle,
+                                planning_problem=args.planning_problem,
+                                controller=args.controller or "rti")
+        sc = cr.import_commonroad(args.source, args.out, opts)
+    except ImportError as e:
+        raise _UsageError(str(e)) from None
+    except (ScenarioError, ValueError) as e:  # CommonRoadError is a ValueError
+        raise _UsageError(str(e)) from None
+    print(f"{args.source} -> {args.out}: {sc.name}, {len(sc.targets)} targets, "
+          f"{sc.road.lanes_left} lanes left, {sc.road.lanes_right} right, curvature "
+          f"{sc.road.curvature:.4g} 1/m; driver {sc.driver.maneuver} (from the options)")
+    return 0
+
+
+def _add_commonroad(sub) -> None:
+    p = sub.add_parser("commonroad", help="CommonRoad scenarios: import FILE.xml or export "
+                                          "RUNDIR (extra commonroad)",
+                       description="`import FILE.xml --out FILE.toml`: a CommonRoad scenario "
+                                   "(straight or constant-curvature same-direction lanes, "
+                                   "cars) as a steerguard scenario; the driver manoeuvre is "
+                                   "not in CommonRoad and comes from the options below. "
+                                   "`export RUNDIR --out FILE.xml`: a run as a CommonRoad "
+                                   "scenario with the EV's and the TVs' trajectories. Needs "
+                                   "pip install 'steerguard[commonroad]'.")
+    p.add_argument("action", choices=("import", "export"))
+    p.add_argument("source", metavar="FILE_OR_RUNDIR",
+                   help="import: a CommonRoad .xml file; export: a run folder")
+    p.add_argument("--out", metavar="FILE", required=True,
+                   help="import: the .toml to write; export: the .xml to write")
+    g = p.add_argument_group("import: the driver (default: compliant lane change left at "
+                             "2 s over 5 s)")
+    g.add_argument("--maneuver", choices=("lane-change", "keep-lane"), default="lane-change")
+    g.add_argument("--direction", choices=("left", "right"), default="left")
+    g.add_argument("--start", type=float, default=2.0, help="lane-change start [s]")
+    g.add_argument("--change-duration", type=float, default=5.0,
+                   help="lane-change duration [s]")
+    g.add_argument("--behaviour", choices=("compliant", "stiff"), default="compliant")
+    g = p.add_argument_group("import: the rest")
+    g.add_argument("--duration", type=float, default=None,
+                   help="simulated time [s] (default: the goal's time interval end, else the "
+                        "longest obstacle prediction)")
+    g.add_argument("--desired-speed", choices=("final", "mean", "initial"), default="final",
+                   help="each TV's IDM desired speed: its final predicted (default), mean or "
+                        "initial velocity")
+    g.add_argument("--no-react", action="store_true",
+                   help="TVs do not brake for the EV (default: they do)")
+    g.add_argument("--ego-obstacle", type=int, default=None, metavar="ID",
+                   help="use this dynamic obstacle as the ego (for files without a planning "
+                        "problem)")
+    g.add_argument("--planning-problem", type=int, default=None, metavar="ID",
+                   help="the planning problem whose initial state is the ego (default: the "
+                        "only one)")
+    g.add_argument("--controller", default=None, help="controller kind written to the "
+                                                      "scenario (default rti)")
+    p.add_argument("--dt", type=float, default=0.1,
+                   help="export: CommonRoad time step [s], a multiple of the log's (default "
+                        "0.1)")
+    p.set_defaults(func=cmd_commonroad)
+
+
+def cmd_sweep(args) -> int:
+    from .analysis.report import write_report
+    from .analysis.sweep import run_sweep
+    from .scenario.sweep import SweepError, read_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise _UsageError(f"--workers {args.workers}: expected an integer >= 1")
+    try:
+        sw = read_sweep(args.sweep)
+        res = run_sweep(sw, args.out, workers=args.workers, scheduler=args.scheduler,
+                        keep_logs=args.keep_logs, progress=not args.quiet,
+                        restart=args.restart)
+    except (SweepError, RuntimeError) as e:
+        raise _UsageError(str(e)) from None
+    print(f"{sw.name}: {sw.n_cases} cases x {len(sw.run_controllers)} controllers -> "
+          f"{args.out}: {res.ran} runs now, {res.skipped} already done, {res.errors} raised")
+    report = write_report(args.out)
+    print(f"report: {report}")
+    return 0
+
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="run a sweep file and write results.csv and report.md",
+                       description="Run every case of SWEEP (a TOML sweep file: base "
+                                   "scenario, controllers, [grid] and [random] keys) with "
+                                   "each controller and its unassisted twin; append one row "
+                                   "per run to OUT/results.csv (a rerun completes only what "
+                                   "is missing), then write OUT/report.md, OUT/classes.csv "
+                                   "and figures.")
+    p.add_argument("sweep", metavar="SWEEP", help="a sweep .toml file")
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on this Dask scheduler instead (needs the dask extra)")
+    p.add_argument("--keep-logs", action="store_true", help="save every run's log in "
+                                                            "OUT/logs")
+    p.add_argument("--restart", action="store_true",
+                   help="discard OUT's results when they belong to a different sweep")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="steerguard",
@@ -207,6 +329,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("what", choices=("sim", "solver"))
     p.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark")
     p.set_defaults(func=cmd_bench)
+    _add_commonroad(sub)
     return ap
 
 
