@@ -51,10 +51,11 @@ def test_torque_and_rate_limits_hold_at_every_step(assisted):
     assert np.all(np.abs(assisted.tau_c) <= 5.0 + 1e-9)
     held, Ts = _held_moves(assisted)
     assert np.all(np.abs(np.diff(held)) / Ts <= 5.0 + 1e-6)
-    # and the torque changes only at move boundaries (zero-order hold of Ts)
-    step = int(round(Ts / assisted.meta["dt"]))
-    changes = np.flatnonzero(np.diff(assisted.tau_c) != 0.0) + 1
-    assert np.all(changes % step == 0)
+    # The safety monitor filters the held moves at every plant step (issue 5), so the torque
+    # sent is a ramp of at most 5 Nm/s per step, not a staircase of Ts steps.
+    dt = assisted.meta["dt"]
+    assert np.all(np.abs(np.diff(assisted.tau_cmd)) <= 5.0 * dt + 1e-9)
+    assert summarize(assisted)["limit_violations"] == 0
 
 
 def test_paper_unassisted_changes_lane_and_enters_the_box(unassisted):

@@ -40,13 +40,14 @@ def test_defaults_are_the_ocp_limits():
     assert p.tau_max == mpc.tau_max == -mpc.tau_min
     assert p.rate_up == p.rate_down == mpc.dtau_max == -mpc.dtau_min
     assert p.window_delta == pytest.approx(max(p.rate_up, p.rate_down) * p.window)
-    assert p.override_torque == 2.5 < R171_OVERRIDE_TORQUE
+    # 3.5 Nm: above the paper case's compliant driver (3.14 Nm, see MonitorParams)
+    assert p.override_torque == 3.5 < R171_OVERRIDE_TORQUE
 
 
 @pytest.mark.parametrize("field, value", [
     ("tau_max", 0.0), ("tau_max", 10.0), ("tau_max", NAN), ("rate_up", -1.0),
     ("rate_down", 0.0), ("window", 0.0), ("window_delta", INF), ("v_min", -1.0),
-    ("override_torque", 0.0), ("override_torque", 9.5), ("release_torque", 2.5),
+    ("override_torque", 0.0), ("override_torque", 9.5), ("release_torque", 3.5),
     ("release_torque", 0.0), ("release_time", -0.1), ("dt_max", 0.0),
 ])
 def test_params_validation_names_the_field(field, value):
@@ -144,7 +145,7 @@ def test_override_fades_stays_out_and_releases():
     outs = []
     for _ in range(10):
         t += 0.1
-        outs.append(m.filter(t, -3.0, 2.6, 20.0, True))
+        outs.append(m.filter(t, -3.0, 3.6, 20.0, True))
     assert [o.torque for o in outs] == pytest.approx([-2.5, -2, -1.5, -1, -.5, 0, 0, 0, 0, 0])
     assert all(o.overridden and o.reason == "override" for o in outs)
     # Still holding the wheel (above the release level, either sign): stays out.
@@ -169,14 +170,14 @@ def test_override_fades_stays_out_and_releases():
 
 def test_override_when_the_driver_already_steers_against_the_request():
     m = SafetyMonitor()
-    outs = [m.filter(0.1 * k, 4.0, -3.0, 20.0, True) for k in range(5)]
+    outs = [m.filter(0.1 * k, 4.0, -3.6, 20.0, True) for k in range(5)]
     assert all(o.torque == 0.0 and o.overridden for o in outs[1:])
 
 
 def test_driver_torque_along_the_assistance_or_within_the_allowance_is_no_override():
     m = SafetyMonitor()
     t = ramp(m, 3.0)
-    for k, tau_d in enumerate((8.0, -2.5, -1.0, 5.0)):
+    for k, tau_d in enumerate((8.0, -3.5, -1.0, 5.0)):
         o = m.filter(t + 0.1 * (k + 1), 3.0, tau_d, 20.0, True)
         assert o.torque == 3.0 and not o.overridden and o.reason == "ok"
 

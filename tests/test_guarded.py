@@ -238,3 +238,50 @@ def test_never_outputs_nan_or_out_of_range(seq, outs):
         prev = c.moves[-1]
         if math.isnan(t):
             t = g._t_next
+
+
+# --- without a monitor of its own: the simulator's path (its EPS filters every step) -------
+
+
+def test_without_monitor_the_moves_are_the_inner_controllers_made_finite():
+    inner = Scripted(cmd(5.0, 5.0), cmd(NAN, 1.0), cmd(1.0), RuntimeError("x"))
+    g = GuardedController(inner, monitor=None)
+    assert g.monitor is None
+    c = g.step(Observation(0.0, state()))
+    np.testing.assert_array_equal(c.moves, [5.0, 5.0])  # no clamp here: the EPS's job
+    assert c.info.monitor == () and not c.info.limited and c.info.status == "ok"
+    # non-finite and missing moves ask for 0 Nm; a failing controller too
+    np.testing.assert_array_equal(g.step(Observation(0.2, state())).moves, [0.0, 1.0])
+    np.testing.assert_array_equal(g.step(Observation(0.4, state())).moves, [1.0, 0.0])
+    c = g.step(Observation(0.6, state()))
+    np.testing.assert_array_equal(c.moves, [0.0, 0.0])
+    assert c.info.status == "fallback-ramp" and "RuntimeError" in c.info.message
+    # u_{-1}: without a report, the last move returned
+    g.step(Observation(0.8, state()))
+    assert inner.seen[-1].tau_applied == 0.0
+    g.reset()
+    assert inner.resets == 1
+
+
+def test_without_monitor_an_invalid_observation_asks_for_zero():
+    inner = Scripted(cmd(2.0, 2.0))
+    g = GuardedController(inner, monitor=None)
+    g.step(Observation(0.0, state()))
+    c = g.step(Observation(0.2, state(), tau_d=NAN))
+    np.testing.assert_array_equal(c.moves, [0.0, 0.0])
+    assert c.info.validation.action == "fade-out" and len(inner.seen) == 1
+    assert inner.seen[0].tau_applied == 0.0
+
+
+def test_other_attributes_are_the_inner_controllers():
+    inner = Scripted(cmd(0.0, 0.0))
+    inner.observe = lambda *a: inner.seen.append(a)
+    inner.identified = {"k_eq": 6.25}
+    g = GuardedController(inner, monitor=None)
+    g.observe(0.0, 0.1)
+    assert inner.seen == [(0.0, 0.1)] and g.identified == {"k_eq": 6.25}
+    with pytest.raises(AttributeError):
+        g.no_such_thing  # noqa: B018
+    bare = GuardedController.__new__(GuardedController)  # as copy/pickle do
+    with pytest.raises(AttributeError):
+        bare.controller  # noqa: B018

@@ -123,8 +123,9 @@ def test_compliant_driver_yields_after_his_reaction_time():
             return Command(np.full(2, u), 0.1, StepInfo("ok"))
 
     log = simulate(_lane_change(), Push())
-    assert log.meta["driver"]["felt_s"] == pytest.approx(2.0)
-    assert log.meta["driver"]["yield_s"] == pytest.approx(2.3)
+    # The EPS's safety monitor ramps the 1 Nm step at 5 Nm/s: 0.3 Nm is passed after 0.06 s.
+    assert log.meta["driver"]["felt_s"] == pytest.approx(2.06)
+    assert log.meta["driver"]["yield_s"] == pytest.approx(2.36)
     assert log.meta["driver"]["target_lane"] == 0
     stiff = simulate(_lane_change(behaviour="stiff"), Push())
     assert stiff.meta["driver"]["yield_s"] is None

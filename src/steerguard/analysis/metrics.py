@@ -18,13 +18,14 @@ import numpy as np
 
 from ..control.constraints import box_extent
 from ..control.identification import equivalent_from_plant
+from ..control.guard import MonitorParams
 from ..params import MPCParams, RoadParams, SafetyParams, VehicleParams
 from ..record.log import RunLog, write_atomic
 from ..road import lane_span
 from .measures import lane_measures, lateral_iso, torque_measures
 
 __all__ = ["summarize", "write_summary", "rectangle_distance", "SUMMARY_KEYS",
-           "INTERVENTION_NM"]
+           "INTERVENTION_NM", "limit_violations", "safety_counts"]
 
 INTERVENTION_NM = 0.05
 """|tau_c| above which the controller counts as intervening [Nm]."""
@@ -33,6 +34,7 @@ SUMMARY_KEYS = (
     "scenario", "controller", "collision", "min_distance_m", "max_ey_m", "min_ey_m",
     "intervention_start_s", "max_abs_torque_nm", "max_abs_torque_rate_nm_s",
     "box_intrusion_s", "solve_ms_median", "solve_ms_p99",
+    "limit_violations", "fallbacks", "invalid_measurements", "override_s",
 )
 """The keys every summary has (SI units; None where not applicable)."""
 
@@ -108,6 +110,8 @@ def summarize(log: RunLog) -> dict:
     max_abs_jerk_mps3, ay_exceeded, jerk_exceeded (ISO 11270 / UN R79 evaluation);
     intervention_s, torque_integral_nms, peak_conflict_nm, torque_limit_s, rate_limit_s;
     start_lane_depth_m, start_ey_rate_m_s, start_time_to_box_s (at the intervention start).
+    and the safety layer's (issue 5, :func:`safety_counts`): limit_violations, fallbacks,
+    invalid_measurements, override_s.
     """
     vp = _params(log, "vehicle", VehicleParams)
     road = _params(log, "road", RoadParams)
@@ -179,7 +183,70 @@ def summarize(log: RunLog) -> dict:
     out.update(torque_measures(log, mpc, dt, INTERVENTION_NM))
     out.update(lane_measures(log, vp, road, safety, act))
     out.update(adaptation(log))
+    out.update(safety_counts(log))
     return out
+
+
+def limit_violations(log: RunLog, limits: MonitorParams | None = None,
+                     tol: float = 1e-9) -> int:
+    """Number of steps whose command sent (``tau_cmd``) broke a limit of the safety
+    monitor, recomputed from the trace alone (not from the monitor's own counters).
+
+    A step k >= 1 violates when ``|u_k| > tau_max``, when the magnitude grows by more than
+    ``rate_up dt_k`` or the command changes by more than ``max(rate_up, rate_down) dt_k``
+    (``dt_k = t_k - t_{k-1}``), or when it differs from any command of the last ``window``
+    seconds by more than ``window_delta`` (the real-time window); step 0 only by the
+    absolute limit. ``tol`` [Nm] absorbs float rounding.
+
+    Parameters
+    ----------
+    log : RunLog
+    limits : MonitorParams, optional
+        Default: the run's own (``meta["params"]["monitor"]``), else MonitorParams().
+    tol : float
+        Float tolerance [Nm].
+    """
+    p = limits if limits is not None else _params(log, "monitor", MonitorParams)
+    u, t = np.asarray(log.tau_cmd, dtype=float), np.asarray(log.t, dtype=float)
+    if u.size == 0:
+        return 0
+    bad = ~np.isfinite(u) | (np.abs(u) > p.tau_max + tol)
+    if u.size > 1:
+        h = np.diff(t)
+        du = np.abs(np.diff(u))
+        grow = np.abs(u[1:]) - np.abs(u[:-1])
+        bad[1:] |= (du > max(p.rate_up, p.rate_down) * h + tol) | (grow > p.rate_up * h + tol)
+        for lag in range(1, u.size):  # every pair within the window
+            within = t[lag:] - t[:-lag] <= p.window + 1e-9
+            if not within.any():
+                break
+            bad[lag:] |= within & (np.abs(u[lag:] - u[:-lag]) > p.window_delta + tol)
+    return int(np.count_nonzero(bad))
+
+
+def safety_counts(log: RunLog) -> dict:
+    """The safety layer's summary keys (issue 5).
+
+    Returns
+    -------
+    dict
+        limit_violations : :func:`limit_violations` (must be 0)
+        fallbacks : solves whose status was a fallback ("fallback-...") [-]
+        invalid_measurements : solves whose observation the measurement validator flagged
+            (any finding, action not "ok") [-]; None when the run had no validator
+        override_s : time the safety monitor held the assistance out (driver override
+            latched) [s]; None when the log does not record it
+    """
+    dt = float(log.meta.get("dt", log.t[1] - log.t[0] if log.t.size > 1 else 0.0))
+    actions = [a for a in log.solve_validation if a]
+    ov = np.asarray(log.override, dtype=bool)
+    return {
+        "limit_violations": limit_violations(log),
+        "fallbacks": sum(str(s).startswith("fallback") for s in log.solve_status),
+        "invalid_measurements": sum(a != "ok" for a in actions) if actions else None,
+        "override_s": float(np.count_nonzero(ov[:-1]) * dt) if ov.size == log.t.size
+        else None,
+    }
 
 
 def adaptation(log: RunLog) -> dict:

@@ -77,10 +77,20 @@ class MonitorParams:
     v_min: float = 5.0
     """Speed below which no torque is given [m/s] (the model (3) is singular at vx = 0;
     ISO 11270 requires operation only above a minimum speed)."""
-    override_torque: float = 2.5
+    override_torque: float = 3.5
     """Driver-override allowance [Nm]: a measured driver torque opposing the assistance by
     more than this latches an override (openpilot's driver_torque_allowance; R79/R171 cap
-    the override effort at R171_OVERRIDE_TORQUE)."""
+    the override effort at R171_OVERRIDE_TORQUE).
+
+    Why 3.5 and not the issue's first guess of 2.5: a hands-on driver's torque sensor reads
+    his own steering effort plus his arms' reaction to the overlay (the paper's model has
+    k_eq = 6.25 Nm/rad of arm stiffness). Measured in the paper case (compliant driver,
+    rti, monitor at every 0.01 s step): he steers his lane change with about 1.9 Nm before
+    any overlay, and his torque opposes the corrective torque by up to 3.14 Nm at 3.35 s,
+    just before he yields; 2.5 Nm latched an override at 3.13 s and the torque only reached
+    -0.7 Nm (the car entered the TV's box for 1.1 s). The stiff driver of
+    ``stiff-driver.toml``, who insists, passes 3.5 Nm at 3.46 s and a resisting driver
+    (``[driver] resist_torque``) at once; 3.5 Nm is still far below R171's 9.25 Nm."""
     release_torque: float = 1.0
     """The override ends once |tau_d| stays below this [Nm] ... """
     release_time: float = 0.5

@@ -7,6 +7,13 @@ protocol, so the simulation loop steps it like any controller:
 
 Whatever the inner controller does (raises, returns NaN, the wrong shape, not a
 Command), the moves it returns are finite and within the monitor's limits.
+
+Built with ``monitor=None`` it is validation only, for a loop whose actuator passes every
+command through a monitor of its own at the actuator rate (the simulator's EPS,
+:mod:`steerguard.sim.eps`; a CAN node): the moves are then the inner controller's, made
+finite (a missing or non-finite move, or a step without the inner controller, asks for
+0 Nm), and limiting and fading them is that monitor's job alone -- one mechanism, not two
+monitors in series.
 """
 
 from __future__ import annotations
@@ -21,6 +28,8 @@ from .guard import MonitorOutput, SafetyMonitor
 from .validation import MeasurementValidator, ValidationResult
 
 __all__ = ["GuardedStepInfo", "GuardedController"]
+
+_DEFAULT = object()  # GuardedController(monitor=...) not given: a default SafetyMonitor
 
 
 @dataclass(frozen=True)
@@ -37,7 +46,7 @@ class GuardedStepInfo(StepInfo):
     validation: ValidationResult | None = None
     """The validator's verdict on the observation."""
     monitor: tuple[MonitorOutput, ...] = ()
-    """The monitor's output for each move."""
+    """The monitor's output for each move (empty without a monitor)."""
     requested: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """Moves asked for before the monitor [Nm] (NaN where the inner controller gave none)."""
 
@@ -58,8 +67,8 @@ class GuardedController:
     The inner controller's moves are held ``mpc.Ts`` each; move ``k`` of the command for
     an observation at ``t`` is filtered at time ``t + k Ts``, with the driver torque,
     speed and activity of that observation. (A loop that has fresher driver torque at
-    the actuator rate may instead call ``guarded.monitor.filter`` itself at each actuator
-    step on the moves of the inner controller; the monitor works for any step.)
+    the actuator rate builds it with ``monitor=None`` and filters each actuator step
+    itself, as the simulator does; the monitor works for any step.)
 
     Parameters
     ----------
@@ -67,24 +76,37 @@ class GuardedController:
         The inner controller (its ``mpc`` gives Ts and the number of moves per step).
     validator : MeasurementValidator, optional
         Defaults to one with default ranges.
-    monitor : SafetyMonitor, optional
-        Defaults to one with default limits.
+    monitor : SafetyMonitor or None, optional
+        Defaults to one with default limits; None: no monitor here (see the module
+        docstring), the caller's actuator filters every move.
+
+    Other attributes (``observe``, ``identified``, ...) are the inner controller's.
     """
 
     def __init__(self, controller, validator: MeasurementValidator | None = None,
-                 monitor: SafetyMonitor | None = None) -> None:
+                 monitor: SafetyMonitor | None = _DEFAULT) -> None:
         self.controller = controller
         self.mpc = controller.mpc
         self.validator = validator if validator is not None else MeasurementValidator()
-        self.monitor = monitor if monitor is not None else SafetyMonitor()
+        self.monitor = SafetyMonitor() if monitor is _DEFAULT else monitor
         self._t_next: float | None = None  # time after the last move sent [s]
+        self._last = 0.0  # last move returned [Nm]
+
+    def __getattr__(self, name: str):
+        # Only called for names not found on the wrapper: the inner controller's optional
+        # hooks (observe) and diagnostics (identified, history) stay reachable.
+        if name == "controller":  # not set yet (copy, unpickling): no recursion
+            raise AttributeError(name)
+        return getattr(self.controller, name)
 
     def reset(self) -> None:
         """Reset the inner controller, the validator and the monitor (a new run)."""
         self.controller.reset()
         self.validator.reset()
-        self.monitor.reset()
+        if self.monitor is not None:
+            self.monitor.reset()
         self._t_next = None
+        self._last = 0.0
 
     def step(self, obs: Observation) -> Command:
         """Return ``mpc.moves_per_solve`` moves, each held ``mpc.Ts``, all monitored.
@@ -97,8 +119,9 @@ class GuardedController:
         Returns
         -------
         Command
-            Finite moves within the monitor's limits; ``info`` is a GuardedStepInfo.
-            Never raises, unless the inner controller's ``reset`` does.
+            Finite moves within the monitor's limits (without a monitor: finite); ``info``
+            is a GuardedStepInfo. Never raises, unless the inner controller's ``reset``
+            does.
         """
         n, ts = self.mpc.moves_per_solve, self.mpc.Ts
         res = self.validator.check(obs)
@@ -119,7 +142,8 @@ class GuardedController:
         else:
             if math.isnan(clean.tau_applied):
                 # The MPC's u_{-1} must be what was sent, not what it asked for.
-                clean = replace(clean, tau_applied=self.monitor.last_output)
+                sent = self._last if self.monitor is None else self.monitor.last_output
+                clean = replace(clean, tau_applied=sent)
             try:
                 cmd = self.controller.step(clean)
                 moves = np.asarray(cmd.moves, dtype=float).reshape(-1)
@@ -137,12 +161,19 @@ class GuardedController:
         tau_d = clean.tau_d if clean is not None else _float(getattr(obs, "tau_d", math.nan))
         vx = clean.state[X.VX] if clean is not None else _vx(obs)
         active = bool(clean.active) if stepped else False
-        outs = tuple(
-            self.monitor.filter(t0 + k * ts, requested[k] if stepped else 0.0, tau_d, vx,
-                                active)
-            for k in range(n)
-        )
+        if self.monitor is None:
+            outs = ()
+            ok = np.isfinite(requested) if stepped else np.zeros(n, dtype=bool)
+            moves = np.where(ok, requested, 0.0)  # 0 Nm: let go; the actuator's monitor fades
+        else:
+            outs = tuple(
+                self.monitor.filter(t0 + k * ts, requested[k] if stepped else 0.0, tau_d, vx,
+                                    active)
+                for k in range(n)
+            )
+            moves = np.array([m.torque for m in outs])
         self._t_next = t0 + n * ts
+        self._last = float(moves[-1])
 
         base = {f.name: getattr(inner_info, f.name) for f in fields(StepInfo)} if stepped \
             else {"status": "fallback-ramp"}
@@ -153,7 +184,7 @@ class GuardedController:
         base["message"] = "; ".join(notes)
         info = GuardedStepInfo(**base, inner=inner_info, validation=res, monitor=outs,
                                requested=requested)
-        return Command(np.array([m.torque for m in outs]), ts, info)
+        return Command(moves, ts, info)
 
 
 def _float(x) -> float:

@@ -23,9 +23,10 @@ __all__ = ["RunLog", "TRACE_COLUMNS", "PLAN_COLUMNS", "write_atomic"]
 
 _STATE_NAMES = [f.name for f in STATE_FIELDS]  # vx vy r epsi ey s theta theta_dot
 TRACE_COLUMNS = ["t", *_STATE_NAMES, "tau_c", "tau_cmd", "tau_d", "delta"]
-"""Columns of log.csv before the per-TV columns tv{i}_s, tv{i}_ey, tv{i}_v (SI units):
-``tau_c`` is the torque the EPS applied, ``tau_cmd`` the controller's command after the
-safety monitor."""
+"""Columns of log.csv before the optional ``override`` column (1 while the safety monitor
+held the assistance out) and the per-TV columns tv{i}_s, tv{i}_ey, tv{i}_v (SI units):
+``tau_c`` is the torque the EPS applied, ``tau_cmd`` the command sent, i.e. the safety
+monitor's output."""
 PLAN_COLUMNS = ["t", "i", "u", *_STATE_NAMES, "ey_min", "ey_max"]
 """Columns of plans.csv: one row per solve (``t``) and prediction index ``i`` = 0..N."""
 
@@ -80,6 +81,12 @@ class RunLog:
     """Status of each solve, (S,)."""
     meta: dict = field(default_factory=dict)
     """Scenario name, controller kind, parameters used, counters (JSON-serialisable)."""
+    override: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    """Whether the safety monitor held the assistance out (driver override latched), (K,);
+    empty when not recorded. Saved as the ``override`` column of log.csv (0 / 1)."""
+    solve_validation: list[str] = field(default_factory=list)
+    """The measurement validator's action per solve ("ok", "hold", "fade-out", ...; ""
+    without a validator), (S,)."""
 
     @property
     def n_tv(self) -> int:
@@ -99,6 +106,9 @@ class RunLog:
         folder.mkdir(parents=True, exist_ok=True)
         cols = list(TRACE_COLUMNS)
         data = [self.t, *self.x.T, self.tau_c, self.tau_cmd, self.tau_d, self.delta]
+        if self.override.size == self.t.size:
+            cols.append("override")
+            data.append(self.override.astype(float))
         for i in range(self.n_tv):
             cols += [f"tv{i}_s", f"tv{i}_ey", f"tv{i}_v"]
             data += [self.tv_s[:, i], self.tv_ey[:, i], self.tv_v[:, i]]
@@ -118,6 +128,7 @@ class RunLog:
         meta = dict(self.meta)
         meta["solve_ms"] = [float(v) for v in self.solve_ms]
         meta["solve_status"] = list(self.solve_status)
+        meta["solve_validation"] = list(self.solve_validation)
         write_atomic(folder / "meta.json", json.dumps(meta, indent=1, default=_json_default))
         return folder
 
@@ -143,6 +154,8 @@ class RunLog:
         meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
         solve_ms = np.array(meta.pop("solve_ms", []), dtype=float)
         solve_status = list(meta.pop("solve_status", []))
+        solve_validation = list(meta.pop("solve_validation", []))
+        override = col["override"] == 1.0 if "override" in col else np.zeros(0, dtype=bool)
         plan = dict(plan_t=np.zeros(0), plan_u=np.zeros((0, 0)), plan_x=np.zeros((0, 0, NX)),
                     plan_ey_min=np.zeros((0, 0)), plan_ey_max=np.zeros((0, 0)))
         if (folder / "plans.csv").exists():
@@ -164,7 +177,8 @@ class RunLog:
             x=np.column_stack([col[n] for n in _STATE_NAMES]),
             tau_c=col["tau_c"], tau_cmd=col["tau_cmd"], tau_d=col["tau_d"], delta=col["delta"],
             tv_s=tv("s"), tv_ey=tv("ey"), tv_v=tv("v"),
-            solve_ms=solve_ms, solve_status=solve_status, meta=meta, **plan,
+            solve_ms=solve_ms, solve_status=solve_status, meta=meta, override=override,
+            solve_validation=solve_validation, **plan,
         )
 
 

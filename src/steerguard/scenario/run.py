@@ -19,7 +19,10 @@ TRAFFIC_MODELS = ("ours", "sumo")
 
 def build_controller(scenario: Scenario, kind: str | None = None):
     """The controller for ``scenario``: ``kind`` (default the scenario's own), built with
-    the scenario's parameters. Raises ``ValueError`` for an unknown kind."""
+    the scenario's parameters; an MPC comes behind a measurement validator with the
+    scenario's ``[validation]`` ranges (a :class:`~steerguard.control.guarded.
+    GuardedController` without a monitor of its own) and fails solves at
+    ``faults.solver_fail_rate``. Raises ``ValueError`` for an unknown kind."""
     kind = scenario.controller if kind is None else kind
     if kind not in CONTROLLER_KINDS:
         raise ValueError(f"unknown controller kind {kind!r}: expected one of "
@@ -28,9 +31,20 @@ def build_controller(scenario: Scenario, kind: str | None = None):
 
     adapt = {} if kind == "none" else {"identify": scenario.identify,
                                        "prediction": scenario.prediction}
+    if kind != "none":  # fault injection: solves made to fail at faults.solver_fail_rate
+        adapt["fail_hook"] = scenario.faults.solver_hook()
     ctrl = make_controller(kind, vehicle=scenario.vehicle, steering=scenario.steering,
                            mpc=scenario.mpc, safety=scenario.safety, road=scenario.road,
                            idm=scenario.idm, **adapt)
+    if kind != "none":
+        # Measurement validation in front of the MPC (issue 5). The safety monitor is not
+        # here: it sits on the EPS side of the simulator's loop, where every command passes
+        # through it whatever produced it (one monitor, not two in series).
+        from ..control.guarded import GuardedController
+        from ..control.validation import MeasurementValidator
+
+        ctrl = GuardedController(ctrl, MeasurementValidator(scenario.validation),
+                                 monitor=None)
     if not hasattr(ctrl, "kind"):
         try:
             ctrl.kind = kind

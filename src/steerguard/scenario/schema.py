@@ -15,6 +15,8 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     start = 2.0                # s; required for a lane change
     duration = 5.0             # s; required for a lane change
     behaviour = "compliant"    # "compliant" or "stiff"
+    resist_torque = 0.0        # Nm; > 0: once he feels the assistance he pushes against it
+                               #   with this torque and does not yield
     # also: amplitude (rad), threshold (Nm), reaction_time (s), blend_time (s), stiff_gain,
     # stiff_damping, lk_bandwidth (rad/s), lk_damping, align_comp, J (kg m^2), b (Nm s/rad),
     # k (Nm/rad) of the arms, cocontraction (1/Nm), cocontraction_time (s)
@@ -30,6 +32,21 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     prediction = "paper"       # "paper" (the paper's (7)) or "intent" (driver torque carried)
     # parameter overrides, each a table mapping to the dataclass's fields:
     [vehicle] [steering] [idm] [mpc] [safety] [plant]
+    [monitor]                  # MonitorParams of the EPS-side safety monitor (control.guard)
+    [validation]               # ValidationParams of the measurement validator
+    [faults]                   # FaultParams (sim.sensors); every key defaults to "no fault"
+    seed = 1                   # int >= 0, seed of the fault generators
+    ey_noise = 0.05            # m, std of the noise on the measured e_y
+    epsi_noise = 0.005         # rad, on e_psi
+    theta_noise = 0.005        # rad, on the wheel angle
+    tv_range_noise = 0.5       # m, on each TV's measured s
+    delay = 0.1                # s, measurement delay (uncompensated)
+    dropout = 0.1              # probability that a measurement update is lost (the
+                               #   controller gets the previous one again, TVs aged)
+    nan_rate = 0.01            # probability that one measured value is NaN
+    solver_fail_rate = 0.05    # probability that a solve is made to fail
+    eps_gain = 0.8             # the EPS applies this fraction of the command (0..1.5)
+    tv_late = 1.0              # s, TVs are invisible to the sensors for the first tv_late s
 
 Errors are :class:`ScenarioError` (a ``ValueError``) with the file, the key and what was
 expected, e.g. ``paper.toml: targets.0.lane = 2: expected an existing lane (-0 .. 1)``.
@@ -53,9 +70,12 @@ from ..params import (
     SteeringParams,
     VehicleParams,
 )
+from ..control.guard import MonitorParams
+from ..control.validation import ValidationParams
 from ..road import has_lane
 from ..sim.driver import DriverParams
 from ..sim.plant import PlantParams
+from ..sim.sensors import FaultParams
 from ..sim.traffic import TargetSpec
 
 __all__ = [
@@ -79,6 +99,9 @@ _PARAM_SECTIONS: tuple[tuple[str, type], ...] = (
     ("mpc", MPCParams),
     ("safety", SafetyParams),
     ("plant", PlantParams),
+    ("monitor", MonitorParams),
+    ("validation", ValidationParams),
+    ("faults", FaultParams),
 )
 
 
@@ -113,6 +136,12 @@ class Scenario:
     mpc: MPCParams = field(default_factory=MPCParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
     plant: PlantParams = field(default_factory=PlantParams)
+    monitor: MonitorParams = field(default_factory=MonitorParams)
+    """Limits of the EPS-side safety monitor every command passes through."""
+    validation: ValidationParams = field(default_factory=ValidationParams)
+    """Ranges of the measurement validation in front of the controller."""
+    faults: FaultParams = field(default_factory=FaultParams)
+    """Faults injected into sensors, solver and EPS (default: none)."""
     description: str = ""
     """One line on what the scenario shows."""
     source: str = ""

@@ -14,6 +14,11 @@ Behaviour
     ``reaction_time`` he gives up the manoeuvre and blends (over ``blend_time``) into
     keeping the lane his car is in then. *stiff*: follows his intent to the end, with arms
     ``stiff_gain`` times stiffer and ``stiff_damping`` times more damped.
+    *resisting* (``resist_torque`` > 0, either behaviour): once he has felt the corrective
+    torque for ``reaction_time`` he pushes against it with ``resist_torque`` on top of his
+    arms' impedance (ramped in and out over ``blend_time``, for as long as he feels more
+    than ``threshold``; :attr:`Driver.resist`) and does not yield: he means to override
+    the assistance.
 
 The arms (SPEC section 9) default to the complement of the plant's column in the
 controller's model: J_dr = J_eq - J_s, b_dr = b_eq - b_s, k_dr = k_eq, so the plant is the
@@ -103,6 +108,9 @@ class DriverParams:
     the felt torque a [Nm]; 0: no co-contraction."""
     cocontraction_time: float = 0.2
     """Time constant of the co-contraction's rise and decay [s]."""
+    resist_torque: float = 0.0
+    """Torque with which he pushes against a corrective torque he feels [Nm]; 0: he does
+    not resist. A resisting driver never yields."""
 
     def __post_init__(self) -> None:
         _check_finite(self)
@@ -112,7 +120,8 @@ class DriverParams:
         _nonnegative(self, "start", "threshold", "reaction_time", "blend_time", "align_comp")
         _positive(self, "duration", "stiff_gain", "stiff_damping", "lk_bandwidth",
                   "lk_damping")
-        _nonnegative(self, "cocontraction")
+        _nonnegative(self, "cocontraction", "resist_torque")
+        _check(self, "resist_torque", self.resist_torque < 20.0, "a torque below 20 Nm")
         _positive(self, "cocontraction_time")
         for n in ("J", "k"):  # None: the complement of the controller's model
             if getattr(self, n) is not None:
@@ -187,6 +196,10 @@ class Driver:
         self.target_lane = 0
         self.t_felt: float | None = None
         self.t_yield: float | None = None
+        self.t_resist: float | None = None
+        self.resist = 0.0
+        """Torque he adds to his arms' impedance, against the assistance [Nm]."""
+        self._resist_sign = 0.0
         self.blend_from: float | None = None if p.maneuver == "lane-change" else -math.inf
         self._last = None
         self._felt = 0.0
@@ -243,9 +256,11 @@ class Driver:
         dt : step [s] (for the rate, a backward difference)
         """
         p = self.params
+        if p.resist_torque > 0.0:
+            self._resist(t, tau_c, dt)
         if p.maneuver == "lane-change" and self.blend_from is None:
             end = p.start + p.duration
-            if p.behaviour == "compliant" and t >= p.start:
+            if p.behaviour == "compliant" and p.resist_torque == 0.0 and t >= p.start:
                 if self.t_felt is None and abs(tau_c) > p.threshold:
                     self.t_felt = t
                 if self.t_felt is not None and t >= self.t_felt + p.reaction_time:
@@ -267,6 +282,23 @@ class Driver:
         rate = 0.0 if self._last is None else (th_d - self._last) / dt
         self._last = th_d
         return th_d, rate
+
+    def _resist(self, t: float, tau_c: float, dt: float) -> None:
+        """Update :attr:`resist`: against the assistance he first felt, after the reaction
+        time, ramped by resist_torque / blend_time per second up while he feels more than
+        ``threshold`` and down once he does not."""
+        p = self.params
+        felt = abs(tau_c) > p.threshold
+        if self.t_felt is None and felt:
+            self.t_felt = t
+            self._resist_sign = -math.copysign(1.0, tau_c)
+        if self.t_felt is None or t < self.t_felt + p.reaction_time:
+            return
+        if self.t_resist is None:
+            self.t_resist = t
+        step = p.resist_torque if p.blend_time <= 0 else p.resist_torque * dt / p.blend_time
+        level = abs(self.resist) + (step if felt else -step)
+        self.resist = self._resist_sign * min(max(level, 0.0), p.resist_torque)
 
 
 @functools.lru_cache(maxsize=128)

@@ -26,11 +26,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..control.base import Controller, NullController
+from ..control.guard import SafetyMonitor
+from ..control.guarded import GuardedStepInfo
 from ..record.log import RunLog
 from ..road import lane_of
-from ..state import NX, Observation, TargetObservation, X
+from ..state import NX, X
 from .driver import Driver, arm_impedance, calibrate_amplitude
+from .eps import EPS
 from .plant import Plant
+from .sensors import Sensors
 from .traffic import Traffic
 
 if TYPE_CHECKING:  # the scenario layer sits above sim; only its shape is used here
@@ -80,7 +84,20 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     RunLog
         Rows at every fine step from t = 0 to ``scenario.duration`` (the inputs of a row
         are those applied from its time on), one plan per solve, and ``meta`` with the
-        scenario, controller kind, all parameters, the driver's amplitude and yield time.
+        scenario, controller kind, all parameters, the driver's amplitude and yield time,
+        and the safety monitor's counters.
+
+    Notes
+    -----
+    Every command reaches the column through the EPS (:class:`~steerguard.sim.eps.EPS`):
+    at every fine step the :class:`~steerguard.control.guard.SafetyMonitor` built from
+    ``scenario.monitor`` filters the controller's held move with that step's driver torque
+    (the EPS torque sensor's latest reading) and speed, whatever the controller is. The
+    log's ``tau_cmd`` is the monitor's output (what was sent), ``tau_c`` what the EPS
+    applied (``faults.eps_gain`` times it). The controller sees the world through
+    :class:`~steerguard.sim.sensors.Sensors` with ``scenario.faults``; its observation's
+    ``tau_applied`` is the command in force (what the EPS reports: it does not know its
+    own gain fault).
     """
     sc = scenario
     vp, sp, pp, mp, road = sc.vehicle, sc.steering, sc.plant, sc.mpc, sc.road
@@ -103,6 +120,8 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     else:
         traffic = traffic(sc, float(x[X.S]))
     pvec = plant.arm_vector(arm, kappa)
+    sensors = Sensors(sc.faults, dt)
+    eps = EPS(SafetyMonitor(sc.monitor), sc.faults.eps_gain)
 
     K = int(round(sc.duration / dt))
     per_solve = int(round(mp.T_mpc / dt))
@@ -113,7 +132,10 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     t_arr = np.arange(K + 1) * dt
     xs = np.empty((K + 1, NX))
     tau_c_log = np.zeros(K + 1)
+    tau_cmd_log = np.zeros(K + 1)
     tau_d_log = np.zeros(K + 1)
+    override = np.zeros(K + 1, dtype=bool)
+    validation = []
     tv_s = np.empty((K + 1, n_tv))
     tv_v = np.empty((K + 1, n_tv))
     plans_t, plans_u, plans_x, plans_lo, plans_hi, solve_ms, status = [], [], [], [], [], [], []
@@ -121,6 +143,8 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     ctrl.reset()
     driver.reset()
     traffic.reset()
+    sensors.reset()
+    eps.reset()
     tau_d_meas = 0.0
     tau_last = 0.0
     moves = np.zeros(1)
@@ -133,6 +157,7 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     # every measurement, not only one per solve.
     observe = getattr(ctrl, "observe", None)
     cocontracts = driver.cocontracts
+    record_all = sc.faults.delay > 0  # a delayed sample needs every step's measurement
     gc_was_enabled = gc.isenabled()
     gc.disable()
     wall0 = time.perf_counter()
@@ -141,17 +166,13 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
             t = float(t_arr[k])
             if observe is not None:
                 # The same measured values the Observation carries; tau_last is the torque
-                # applied over the step that ends now.
+                # commanded over the step that ends now (what the EPS reports applying).
                 observe(t, float(x[X.THETA]), float(x[X.THETA_DOT]), tau_last, tau_d_meas,
                         float(x[X.VX]))
+            if record_all or k % per_solve == 0:
+                sensors.record(t, x, kappa, tau_d_meas, traffic.s, traffic.v, traffic.lane)
             if k % per_solve == 0:
-                targets = tuple(
-                    TargetObservation(i, float(traffic.s[i]), float(traffic.v[i]),
-                                      int(traffic.lane[i]))
-                    for i in range(n_tv))
-                obs = Observation(t=t, state=x.copy(), kappa=kappa, tau_d=tau_d_meas,
-                                  targets=targets, active=True, tau_applied=tau_last)
-                cmd = ctrl.step(obs)
+                cmd = ctrl.step(sensors.observe(t, tau_last))
                 moves = np.asarray(cmd.moves, dtype=float).ravel()
                 if moves.size == 0:
                     moves = np.zeros(1)
@@ -161,22 +182,35 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
                 plans_t.append(float(t))
                 solve_ms.append(float(info.solve_ms))
                 status.append(str(info.status))
+                validation.append(info.validation.action
+                                  if isinstance(info, GuardedStepInfo) and info.validation
+                                  else "")
                 plans_u.append(np.asarray(info.plan_u, dtype=float))
                 plans_x.append(np.asarray(info.plan_x, dtype=float))
                 plans_lo.append(np.asarray(info.ey_min, dtype=float))
                 plans_hi.append(np.asarray(info.ey_max, dtype=float))
-            tau_c = moves[min((k - k_solve) // per_move, moves.size - 1)]  # zero-order hold
+            move = moves[min((k - k_solve) // per_move, moves.size - 1)]  # zero-order hold
+            # The EPS's own readings: its torque sensor's latest value (the one at the start
+            # of the previous step: this step's depends on the torque about to be applied)
+            # and the true speed; never the controller's (possibly faulty) measurements.
+            tau_cmd, tau_c, m_out = eps.apply(t, move, tau_d_meas, float(x[X.VX]))
             th_d, th_d_dot = driver.intent(t, x, tau_c, dt)
             xs[k] = x
             tv_s[k] = traffic.s
             tv_v[k] = traffic.v
             tau_c_log[k] = tau_c
+            tau_cmd_log[k] = tau_cmd
+            override[k] = m_out.overridden
             if cocontracts:  # the arms stiffen with the torque the driver feels
                 pvec = plant.arm_vector(driver.arm(tau_c, dt), kappa)
+            if driver.resist:
+                # A resisting driver's push R enters the arms' impedance exactly as the
+                # offset R / k_dr of his intended angle: k (th_d + R/k - th) = ... + R.
+                th_d += driver.resist / pvec[0]
             x_next, tau_d, _ = plant.step(x, tau_c, th_d, th_d_dot, pvec)
             tau_d_log[k] = tau_d
             tau_d_meas = tau_d
-            tau_last = tau_c
+            tau_last = tau_cmd
             ev_v = x[X.VX] * math.cos(x[X.EPSI]) - x[X.VY] * math.sin(x[X.EPSI])
             traffic.step(dt, x[X.S], x[X.EY], ev_v)
             x = x_next
@@ -191,7 +225,9 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     tv_s[K] = traffic.s
     tv_v[K] = traffic.v
     tau_c_log[K] = tau_c_log[K - 1] if K else 0.0
+    tau_cmd_log[K] = tau_cmd_log[K - 1] if K else 0.0
     tau_d_log[K] = tau_d_log[K - 1] if K else 0.0
+    override[K] = override[K - 1] if K else False
 
     plan = _stack_plans(plans_t, plans_u, plans_x, plans_lo, plans_hi)
     meta = {
@@ -205,11 +241,18 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
             "vehicle": asdict(vp), "steering": asdict(sp), "mpc": asdict(mp),
             "road": asdict(road), "safety": asdict(sc.safety), "idm": asdict(sc.idm),
             "plant": asdict(pp), "driver": asdict(sc.driver),
+            "monitor": asdict(sc.monitor), "validation": asdict(sc.validation),
+            "faults": asdict(sc.faults),
         },
+        # The monitor's own totals (for diagnosis; the summary's limit check recomputes
+        # everything from the trace instead).
+        "monitor": asdict(eps.monitor.counters),
+        "sensors": {"dropped": sensors.dropped},
         "driver": {
             "amplitude_rad": amp,
             "felt_s": driver.t_felt,
             "yield_s": driver.t_yield,
+            "resist_s": driver.t_resist,
             "target_lane": driver.target_lane,
             "arm": asdict(arm),
             "max_arm_stiffness": driver.max_stiffness,
@@ -225,7 +268,8 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         "final_lane": lane_of(road, float(x[X.EY])),
     }
     return RunLog(
-        t=t_arr, x=xs, tau_c=tau_c_log, tau_cmd=tau_c_log.copy(), tau_d=tau_d_log,
+        t=t_arr, x=xs, tau_c=tau_c_log, tau_cmd=tau_cmd_log, tau_d=tau_d_log,
+        override=override, solve_validation=validation,
         delta=xs[:, X.THETA] / sp.ratio,
         tv_s=tv_s, tv_ey=np.broadcast_to(traffic.ey, (K + 1, n_tv)).copy(), tv_v=tv_v,
         solve_ms=np.array(solve_ms), solve_status=status, meta=meta, **plan,
