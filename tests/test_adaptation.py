@@ -1,0 +1,137 @@
+"""Issue 6 wiring: OCP parameters J_eq, b_eq, k_eq and driver torque w, the controller's
+identify / prediction options and observe() hook, the driver population, the summary."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from steerguard.analysis.metrics import summarize
+from steerguard.control import TorqueMPC
+from steerguard.control.ocp import build_ocp
+from steerguard.params import SteeringParams
+from steerguard.scenario import ScenarioError, load_scenario, run_scenario, scenario_from_dict
+from steerguard.scenario.schema import scenario_to_dict
+from steerguard.sim import simulate
+from steerguard.sim.driver import DriverParams
+from steerguard.state import NX, X
+
+
+def _z0():
+    z = np.zeros(NX)
+    z[X.VX] = 10.6
+    return z
+
+
+def test_ocp_defaults_are_the_paper_model():
+    ocp = build_ocp()
+    N = ocp.N
+    p = ocp.pack(_z0(), 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0))
+    m = p[ocp.model_slice]
+    assert m[:3].tolist() == [0.5, 2.5, 6.25] and np.all(m[3:] == 0.0)
+    U = np.full(N, -2.0)
+    X1 = np.asarray(ocp.rollout(_z0(), U, np.zeros(N), m))
+    # A stiffer model turns the wheel less under the same torque (7).
+    stiff = ocp.pack(_z0(), 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0),
+                     SteeringParams(J_eq=0.5, b_eq=2.5, k_eq=12.5))[ocp.model_slice]
+    X2 = np.asarray(ocp.rollout(_z0(), U, np.zeros(N), stiff))
+    assert abs(X2[X.THETA, -1]) < abs(X1[X.THETA, -1])
+    # A driver torque w equal and opposite to u cancels it: the wheel stays at 0.
+    w = ocp.pack(_z0(), 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0), w=-U)[ocp.model_slice]
+    X3 = np.asarray(ocp.rollout(_z0(), U, np.zeros(N), w))
+    assert np.allclose(X3[X.THETA], 0.0)
+
+
+class _Counting(TorqueMPC):
+    n = 0
+
+    def observe(self, *a, **k):
+        type(self).n += 1
+        super().observe(*a, **k)
+
+
+def test_observe_is_called_at_every_fine_step_with_measured_values():
+    sc = dataclasses.replace(load_scenario("paper"), duration=1.0)
+    ctrl = _Counting(identify=True)
+    simulate(sc, ctrl)
+    assert _Counting.n == 100  # 1 s at the plant's 10 ms
+
+
+def test_schema_controller_keys_round_trip_and_errors():
+    sc = dataclasses.replace(load_scenario("paper"), identify=True, prediction="intent")
+    d = scenario_to_dict(sc)
+    assert d["controller"] == {"kind": "rti", "identify": True, "prediction": "intent"}
+    back = scenario_from_dict(d)
+    assert back.identify and back.prediction == "intent"
+    d["controller"]["prediction"] = "oracle"
+    with pytest.raises(ScenarioError, match="controller.prediction"):
+        scenario_from_dict(d, "x.toml")
+    d["controller"]["prediction"] = "paper"
+    d["controller"]["identify"] = "yes"
+    with pytest.raises(ScenarioError, match="controller.identify"):
+        scenario_from_dict(d, "x.toml")
+
+
+def test_driver_arms_settable_and_true_eq_reported():
+    sc = load_scenario("paper")
+    sc = dataclasses.replace(sc, duration=4.0, identify=True,
+                             driver=dataclasses.replace(sc.driver, J=0.65, b=3.0, k=8.75))
+    s = summarize(run_scenario(sc))
+    assert s["true_eq"] == pytest.approx({"J_eq": 0.70, "b_eq": 3.5, "k_eq": 8.75})
+    lo, hi = np.array([0.25, 1.25, 3.125]), np.array([0.75, 3.75, 9.375])
+    est = np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
+    assert np.all(est >= lo - 1e-9) and np.all(est <= hi + 1e-9)  # within +-50 % of prior
+    assert summarize(run_scenario(load_scenario("tv-ahead")))["identified"] is None
+
+
+def test_driver_parameters_are_validated():
+    for kw in ({"J": 0.0}, {"b": -1.0}, {"k": -2.0}, {"cocontraction": -0.1}):
+        with pytest.raises(ValueError):
+            DriverParams(**kw)
+
+
+def test_cocontraction_stiffens_the_arms_when_the_torque_is_felt():
+    sc = load_scenario("paper")
+    sc = dataclasses.replace(sc, duration=6.0,
+                             driver=dataclasses.replace(sc.driver, cocontraction=0.3))
+    log = run_scenario(sc)
+    k0 = log.meta["driver"]["arm"]["k"]
+    felt = np.abs(log.tau_c).max()
+    assert log.meta["driver"]["max_arm_stiffness"] > k0 * (1 + 0.3 * 0.5 * felt)
+
+
+def test_poor_data_leaves_the_estimate_at_the_prior():
+    sc = load_scenario("paper")
+    sc = dataclasses.replace(sc, duration=20.0, targets=(), identify=True,
+                             driver=DriverParams(maneuver="keep-lane"))
+    s = summarize(run_scenario(sc))
+    assert s["identified"] == pytest.approx({"J_eq": 0.5, "b_eq": 2.5, "k_eq": 6.25})
+    assert s["intervention_start_s"] is None
+
+
+def test_intent_prediction_on_a_stiff_driver_starts_earlier_with_less_torque():
+    sc = dataclasses.replace(load_scenario("stiff-driver"), duration=8.0)
+    paper = summarize(run_scenario(sc))
+    intent = summarize(run_scenario(dataclasses.replace(sc, prediction="intent")))
+    assert intent["intervention_start_s"] < paper["intervention_start_s"]
+    assert intent["max_abs_torque_nm"] < paper["max_abs_torque_nm"]
+    for s in (paper, intent):
+        assert s["max_abs_torque_nm"] <= 5.0 + 1e-9
+        assert s["max_abs_torque_rate_nm_s"] <= 5.0 + 1e-6
+
+
+def test_probe_is_bounded_and_limits_hold():
+    from steerguard.control.identification import IdentificationParams
+
+    with pytest.raises(ValueError, match="probe_amplitude"):
+        IdentificationParams(probe_amplitude=0.3)
+    sc = dataclasses.replace(load_scenario("paper"), duration=6.0)
+    ip = IdentificationParams(probe_amplitude=0.2, probe_frequency=1.5, probe_frequency_2=3.0,
+                              tau_c_min=0.0, tau_c_max=0.25, quiet_time=2.0)
+    log = simulate(sc, TorqueMPC(identify=True, identification=ip))
+    assert np.all(np.abs(log.tau_c[log.t < 2.5]) <= 0.2 + 1e-9)
+    assert np.abs(log.tau_c).max() <= 5.0 + 1e-9
+    held = log.tau_c[::10]
+    assert np.all(np.abs(np.diff(held)) / 0.1 <= 5.0 + 1e-6)
