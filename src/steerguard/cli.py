@@ -9,6 +9,8 @@
     steerguard demo [--out DIR]
     steerguard bench sim [--json FILE]
     steerguard bench solver [...]
+    steerguard bench sweep [--json FILE]
+    steerguard sweep SWEEP --out DIR [--workers N] [--scheduler ADDRESS] [--keep-logs]
     steerguard commonroad import FILE.xml --out FILE.toml [driver options]
     steerguard commonroad export RUNDIR --out FILE.xml [--dt 0.1]
 
@@ -150,6 +152,10 @@ def cmd_bench(args) -> int:
         from .bench.sim import main as sim_main
 
         return sim_main(args.rest)
+    if args.what == "sweep":
+        from .bench.sweep import main as sweep_main
+
+        return sweep_main(args.rest)
     try:
         from .bench.solver import main as solver_main
     except ImportError as e:
@@ -326,9 +332,11 @@ def _parser() -> argparse.ArgumentParser:
                                    "repeated runs, JSON key realtime_factor). `bench solver "
                                    "[...]`: OCP solve times; see `steerguard bench solver "
                                    "--help`.")
-    p.add_argument("what", choices=("sim", "solver"))
+    p.add_argument("what", choices=("sim", "solver", "sweep"),
+                   help="sweep: throughput of a 1000-case rti sweep and the 2-worker speed-up")
     p.add_argument("rest", nargs=argparse.REMAINDER, help="options of the benchmark")
     p.set_defaults(func=cmd_bench)
+    _add_sweep(sub)
     _add_commonroad(sub)
     return ap
 

@@ -109,7 +109,7 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
                   safety: SafetyParams, act: np.ndarray) -> dict:
     """Lane sharing, TTC, headway, box entry and the situation at the intervention's start
     (see the module docstring). ``act`` are the indices where the assistance acts."""
-    t, ey, s = log.t, log.column("ey"), log.column("s")
+    ey, s = log.column("ey"), log.column("s")
     epsi, vx, vy = log.column("epsi"), log.column("vx"), log.column("vy")
     v_ev = vx * np.cos(epsi) - vy * np.sin(epsi)
     ey_rate = vx * np.sin(epsi) + vy * np.cos(epsi)  # (1e)

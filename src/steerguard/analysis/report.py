@@ -1,0 +1,274 @@
+"""The report of a sweep: ``DIR/report.md``, ``DIR/classes.csv`` and figures, from
+``DIR/results.csv`` and ``DIR/sweep.json`` only.
+
+Figures are matplotlib ``Figure`` objects (no pyplot), saved as PNG beside the report:
+``map-{controller}.png`` (outcome maps over the two ``[report]`` keys: class, peak torque,
+minimum distance) and ``distributions.png`` (metric distributions per controller).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from .sweep import CAUSES, CLASSES, ClassifyParams, class_rows, read_results
+
+__all__ = ["write_report", "headline", "PERCENTILE_KEYS"]
+
+PERCENTILE_KEYS = (
+    ("min_distance_m", "min distance [m]"),
+    ("max_abs_torque_nm", "peak |tau_c| [Nm]"),
+    ("max_abs_torque_rate_nm_s", "peak |dtau_c/dt| [Nm/s]"),
+    ("peak_conflict_nm", "peak driver conflict [Nm]"),
+    ("torque_integral_nms", "torque integral [Nm s]"),
+    ("intervention_s", "intervention [s]"),
+    ("max_abs_ay_mps2", "peak a_y (ISO) [m/s^2]"),
+    ("max_abs_jerk_mps3", "peak jerk (ISO) [m/s^3]"),
+    ("min_ttc_s", "min TTC [s]"),
+    ("min_headway_s", "min headway [s]"),
+)
+"""Metrics whose percentiles the report lists (key, label)."""
+
+_COLOURS = {"avoided": "tab:green", "not-avoided": "tab:red", "needless": "tab:orange",
+            "quiet": "tab:gray", "marginal": "tab:blue", "induced": "tab:purple"}
+
+
+def _group_key(meta: dict) -> str | None:
+    return "driver.behaviour" if "driver.behaviour" in meta.get("keys", []) else None
+
+
+def headline(rows: list[dict], classes: list[dict], group: str | None) -> list[dict]:
+    """Counts of each class per (controller, group value), with the avoidance rate
+    ``avoided / (avoided + not-avoided)`` (the cases that need the assistance)."""
+    by_case = {r["case"]: r for r in rows if r["controller"] == "none"}
+    cnt: dict = {}
+    for c in classes:
+        g = by_case[c["case"]].get(group) if group else "all"
+        cnt.setdefault((c["controller"], g), Counter())[c["class"]] += 1
+    out = []
+    for (ctl, g), n in sorted(cnt.items(), key=lambda kv: (str(kv[0][0]), str(kv[0][1]))):
+        need = n["avoided"] + n["not-avoided"]
+        out.append({"controller": ctl, "group": g, **{k: n[k] for k in CLASSES},
+                    "need": need, "avoided_rate": n["avoided"] / need if need else None})
+    return out
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f}%"
+
+
+def _num(v) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.3g}"
+
+
+def _values(rows: list[dict], key: str) -> np.ndarray:
+    v = [r.get(key) for r in rows]
+    return np.array([x for x in v if isinstance(x, (int, float)) and not isinstance(x, bool)],
+                    dtype=float)
+
+
+def _table(head: list[str], body: list[list[str]]) -> str:
+    def esc(cells):  # a "|" inside a cell would end it
+        return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+    lines = [esc(head), "|" + "|".join("---" for _ in head) + "|"]
+    lines += [esc(r) for r in body]
+    return "\n".join(lines)
+
+
+def write_report(folder: str | Path, figures: bool = True) -> Path:
+    """Write ``classes.csv``, ``report.md`` and (``figures=True``) the PNG figures of the
+    sweep results in ``folder``; returns the report's path.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``folder`` has no results.csv or sweep.json.
+    """
+    folder = Path(folder)
+    meta_path, res_path = folder / "sweep.json", folder / "results.csv"
+    for p in (meta_path, res_path):
+        if not p.exists():
+            raise FileNotFoundError(f"{p}: missing; run `steerguard sweep` into {folder} first")
+    meta = json.loads(meta_path.read_text())
+    params = ClassifyParams.from_report(meta.get("report", {}))
+    rows = read_results(res_path)
+    ok = [r for r in rows if not r.get("error")]
+    classes = class_rows(ok, params)
+    with (folder / "classes.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, ["case", "controller", "class", "cause"], lineterminator="\n")
+        w.writeheader()
+        w.writerows(classes)
+
+    group = _group_key(meta)
+    keys = meta.get("keys", [])
+    ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    n_total = meta.get("n_cases", 0) * len(meta.get("controllers", []))
+    md = [f"# Sweep {meta.get('name', '')}", "",
+          f"Source `{meta.get('source', '')}`, content hash `{meta.get('hash', '')[:12]}`; "
+          f"{meta.get('n_cases', 0)} cases x {len(meta.get('controllers', []))} controllers "
+          f"({', '.join(meta.get('controllers', []))}); {len(rows)} of {n_total} runs "
+          f"finished, {len(rows) - len(ok)} raised. Varied: {', '.join(keys) or 'nothing'}.",
+          "",
+          "Classes (assisted run against the same case unassisted): *unsafe* = collided or "
+          "entered a TV's safety box (CoG inside the box (9), body more than 0.1 m into the "
+          "TV's lane). `avoided`: unassisted unsafe, assisted safe; `not-avoided`: both "
+          "unsafe; `needless`: unassisted safe with margin (never within "
+          f"{params.margin_m:g} m of a box while in a TV's lane, never within "
+          f"{params.min_distance_m:g} m of a TV) and the assistance acted (|tau_c| > "
+          f"{params.action_nm:g} Nm); `quiet`: no action, both safe; `marginal`: unassisted "
+          "safe without that margin and the assistance acted; `induced`: unassisted safe, "
+          "assisted unsafe.", ""]
+
+    md += ["## Classes per controller" + (" and driver behaviour" if group else ""), ""]
+    head = headline(ok, classes, group)
+    md.append(_table(["controller", group or "group", *CLASSES, "need it", "avoided / need"],
+                     [[h["controller"], str(h["group"]), *(str(h[k]) for k in CLASSES),
+                       str(h["need"]), _pct(h["avoided_rate"])] for h in head]))
+    md.append("")
+
+    fails = [c for c in classes if c["cause"]]
+    md += ["## Why the assistance failed", ""]
+    if not fails:
+        md += ["No `not-avoided` or `induced` case.", ""]
+    else:
+        by_case = {r["case"]: r for r in ok if r["controller"] == "none"}
+        cnt = Counter((c["controller"], by_case[c["case"]].get(group) if group else "all",
+                       c["cause"]) for c in fails)
+        groups = sorted({(a, b) for a, b, _ in cnt}, key=lambda t: (str(t[0]), str(t[1])))
+        md.append(_table(["controller", group or "group", *CAUSES],
+                         [[a, str(b), *(str(cnt[(a, b, k)]) for k in CAUSES)]
+                          for a, b in groups]))
+        md += ["", "Causes, tested in this order on the assisted run: `no-intervention` (never "
+               "acted); `driver-kept-steering` (the driver never gave up his manoeuvre: 5 Nm "
+               "only slows a driver who insists); `already-in-lane` (at the intervention's "
+               "start the body was already more than 0.1 m into the TV's lane); "
+               f"`tv-too-close-at-start` (the EV's CoG within {params.close_time_s:g} s of the "
+               "box at constant speeds when the intervention started); `torque-limited` "
+               "(|tau_c| reached the torque limit); `rate-limited` (ramping at the rate limit "
+               "for at least 0.4 s: the lane change too fast for 5 Nm/s); `other`.", ""]
+        asst = {(r["case"], r["controller"]): r for r in ok}
+        md += ["Measured at the failures (median over the failed runs):", ""]
+        body = []
+        for a, b in groups:
+            sel = [asst[(c["case"], c["controller"])] for c in fails if c["controller"] == a
+                   and (not group or by_case[c["case"]].get(group) == b)]
+            body.append([a, str(b), str(len(sel))] + [
+                _num(float(np.median(v))) if (v := _values(sel, k)).size else "-"
+                for k in ("start_time_to_box_s", "start_ey_rate_m_s", "start_lane_depth_m",
+                          "max_abs_torque_nm", "rate_limit_s", "peak_conflict_nm",
+                          "max_box_depth_m")])
+        md.append(_table(["controller", group or "group", "n", "time to box at start [s]",
+                          "lateral speed at start [m/s]", "lane depth at start [m]",
+                          "peak torque [Nm]", "at rate limit [s]", "peak conflict [Nm]",
+                          "max depth in box [m]"], body))
+        md.append("")
+
+    md += ["## Limits", "", "Share of runs that exceeded: ISO 11270 a_y 3 m/s^2 and jerk "
+           "5 m/s^3 (filtered as the standard and UN R79 ask), the torque (5 Nm) and rate "
+           "(5 Nm/s) limits, and share that collided or entered a box.", ""]
+    body = []
+    for ctl in ctls:
+        sel = [r for r in ok if r["controller"] == ctl]
+        n = max(1, len(sel))
+
+        def share(pred, sel=sel, n=n):
+            return _pct(sum(1 for r in sel if pred(r)) / n)
+
+        extra = []
+        if any("limit_violations" in r for r in sel):
+            extra = [share(lambda r: (r.get("limit_violations") or 0) > 0)]
+        body.append([ctl, str(len(sel)), share(lambda r: r.get("ay_exceeded")),
+                     share(lambda r: r.get("jerk_exceeded")),
+                     share(lambda r: (r.get("max_abs_torque_nm") or 0) > 5.0 + 1e-6),
+                     share(lambda r: (r.get("max_abs_torque_rate_nm_s") or 0) > 5.0 + 1e-6),
+                     share(lambda r: r.get("collision")), share(lambda r: r.get("box_entry")),
+                     *extra])
+    lim_head = ["controller", "runs", "a_y > 3", "jerk > 5", "|tau| > 5 Nm",
+                "rate > 5 Nm/s", "collision", "box entry"]
+    if any("limit_violations" in r for r in ok):
+        lim_head.append("monitor limit violations")
+    md += [_table(lim_head, body), ""]
+
+    md += ["## Metric percentiles (5 / 50 / 95 %)", ""]
+    body = []
+    for key, label in PERCENTILE_KEYS:
+        cells = []
+        for ctl in ctls:
+            v = _values([r for r in ok if r["controller"] == ctl], key)
+            cells.append(" / ".join(_num(x) for x in np.percentile(v, [5, 50, 95]))
+                         if v.size else "-")
+        body.append([label, *cells])
+    md += [_table(["metric", *ctls], body), ""]
+
+    if figures:
+        files = _figures(folder, ok, classes, meta)
+        if files:
+            md += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in files] + [""]
+    path = folder / "report.md"
+    path.write_text("\n".join(md))
+    return path
+
+
+def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) -> list[Path]:
+    from matplotlib.figure import Figure
+
+    keys = meta.get("keys", [])
+    rep = meta.get("report", {})
+    numeric = [k for k in keys if all(isinstance(r.get(k), (int, float))
+                                      and not isinstance(r.get(k), bool) for r in rows)]
+    x = rep.get("x") or (numeric[0] if numeric else None)
+    y = rep.get("y") or next((k for k in numeric if k != x), None)
+    files = []
+    asst = {(r["case"], r["controller"]): r for r in rows}
+    ctls = list(dict.fromkeys(c["controller"] for c in classes))
+    if x and y:
+        for ctl in ctls:
+            sel = [c for c in classes if c["controller"] == ctl]
+            rs = [asst[(c["case"], ctl)] for c in sel]
+            fig = Figure(figsize=(15, 4.6), layout="constrained")
+            axs = fig.subplots(1, 3)
+            xs = np.array([r[x] for r in rs], dtype=float)
+            ys = np.array([r[y] for r in rs], dtype=float)
+            for cl in CLASSES:
+                m = np.array([c["class"] == cl for c in sel])
+                if m.any():
+                    axs[0].scatter(xs[m], ys[m], s=12, c=_COLOURS[cl], label=f"{cl} ({m.sum()})")
+            axs[0].legend(fontsize=7, loc="best")
+            axs[0].set_title(f"{ctl}: class")
+            for ax, key, title, cmap in ((axs[1], "max_abs_torque_nm", "peak |tau_c| [Nm]",
+                                          "viridis"),
+                                         (axs[2], "min_distance_m", "min distance [m]",
+                                          "magma")):
+                v = np.array([r.get(key) if r.get(key) is not None else np.nan for r in rs],
+                             dtype=float)
+                sc = ax.scatter(xs, ys, s=12, c=v, cmap=cmap)
+                fig.colorbar(sc, ax=ax)
+                ax.set_title(f"{ctl}: {title}")
+            for ax in axs:
+                ax.set_xlabel(x)
+                ax.set_ylabel(y)
+            p = folder / f"map-{ctl}.png"
+            fig.savefig(p, dpi=90)
+            files.append(p)
+    all_ctls = list(dict.fromkeys(r["controller"] for r in rows))
+    show = PERCENTILE_KEYS[:8]
+    fig = Figure(figsize=(16, 7), layout="constrained")
+    axs = fig.subplots(2, 4).ravel()
+    for ax, (key, label) in zip(axs, show, strict=True):
+        data = [_values([r for r in rows if r["controller"] == c], key) for c in all_ctls]
+        keep = [(c, d) for c, d in zip(all_ctls, data, strict=True) if d.size]
+        if keep:
+            ax.boxplot([d for _, d in keep], tick_labels=[c for c, _ in keep], showfliers=True)
+        ax.set_title(label, fontsize=9)
+    p = folder / "distributions.png"
+    fig.savefig(p, dpi=90)
+    files.append(p)
+    return files

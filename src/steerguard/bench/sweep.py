@@ -1,0 +1,94 @@
+"""Benchmark of sweeps (``steerguard bench sweep``): wall time of a 1000-case sweep with the
+rti controller (each case also runs its unassisted twin, so 2000 runs) on the local process
+pool, and the speed-up of 2 workers against 1 on a subset.
+
+The cases are the paper neighbourhood with a compliant driver (EV 8-14 m/s, TV gap -70 to
+-30 m, TV 15-25 m/s, lane change over 4-6 s), 12 s each. Targets (issue 4): the 1000 cases
+in under 5 minutes on a 2-core machine, speed-up >= 1.7.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["run", "main", "bench_sweep"]
+
+
+def bench_sweep(samples: int, seed: int = 7):
+    """The benchmark's sweep: ``samples`` paper-neighbourhood cases, rti controller."""
+    from ..scenario.sweep import sweep_from_dict
+
+    return sweep_from_dict({
+        "name": "bench", "base": "paper", "controllers": ["rti"], "samples": samples,
+        "seed": seed,
+        "random": {"ego.speed": [8.0, 14.0], "targets.0.gap": [-70.0, -30.0],
+                   "targets.0.speed": [15.0, 25.0], "driver.duration": [4.0, 6.0]},
+    }, "<bench>")
+
+
+def _time(sweep, workers: int) -> float:
+    from ..analysis.sweep import run_sweep
+
+    out = Path(tempfile.mkdtemp(prefix="steerguard-bench-"))
+    try:
+        t0 = time.perf_counter()
+        res = run_sweep(sweep, out, workers=workers, progress=False)
+        wall = time.perf_counter() - t0
+        if res.errors:
+            raise RuntimeError(f"{res.errors} runs raised during the benchmark")
+        return wall
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def run(cases: int = 1000, speedup_cases: int = 200, workers: int = 2,
+        json_path: str | None = None) -> dict:
+    """Time ``cases`` cases on ``workers`` processes and ``speedup_cases`` cases on 1 and on
+    ``workers`` processes.
+
+    Returns
+    -------
+    dict with ``cases``, ``runs`` (cases x 2: rti and its twin), ``wall_s`` [s],
+    ``runs_per_s``, ``speedup`` (1-worker wall / ``workers``-worker wall on the subset),
+    ``wall_1_s``, ``wall_n_s`` [s], ``workers``, ``cpus``, ``python``.
+    """
+    sub = bench_sweep(speedup_cases, seed=11)
+    _time(bench_sweep(4, seed=3), 1)  # warm-up: imports, caches
+    w1 = _time(sub, 1)
+    wn = _time(sub, workers)
+    full = _time(bench_sweep(cases), workers)
+    runs = 2 * cases
+    out = {"cases": cases, "runs": runs, "wall_s": full, "runs_per_s": runs / full,
+           "speedup_cases": speedup_cases, "wall_1_s": w1, "wall_n_s": wn, "speedup": w1 / wn,
+           "workers": workers, "cpus": os.cpu_count(), "python": platform.python_version(),
+           "target_wall_s": 300.0, "target_speedup": 1.7}
+    if json_path:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(out, indent=1) + "\n")
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``steerguard bench sweep [--cases N] [--speedup-cases N] [--workers N] [--json F]``."""
+    ap = argparse.ArgumentParser(prog="steerguard bench sweep", description=__doc__)
+    ap.add_argument("--cases", type=int, default=1000)
+    ap.add_argument("--speedup-cases", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", metavar="FILE", default=None)
+    a = ap.parse_args(argv)
+    r = run(a.cases, a.speedup_cases, a.workers, a.json)
+    print(f"| measure | value | target |\n|---|---|---|\n"
+          f"| {r['cases']} cases ({r['runs']} runs), {r['workers']} workers | "
+          f"{r['wall_s']:.1f} s ({r['runs_per_s']:.1f} runs/s) | < 300 s |\n"
+          f"| speed-up {r['workers']} workers vs 1 ({r['speedup_cases']} cases: "
+          f"{r['wall_1_s']:.1f} s vs {r['wall_n_s']:.1f} s) | {r['speedup']:.2f} | >= 1.7 |")
+    print(json.dumps(r))
+    return 0

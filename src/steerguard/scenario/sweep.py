@@ -1,0 +1,414 @@
+"""Sweep files: a base scenario, the keys to vary and the controllers to compare.
+
+Schema (TOML; unknown keys are errors)::
+
+    name = "paper-neighbourhood"   # str; default: the file's stem
+    description = "..."            # str
+    base = "paper"                 # required: a scenario file (relative to the sweep file)
+                                   # or a library name
+    controllers = ["rti", "none"]  # required: controller kinds, no duplicates
+    samples = 500                  # random draws per grid point; required with [random]
+    seed = 1                       # int >= 0 (default 0)
+    [grid]                         # every combination of these lists
+    "driver.behaviour" = ["compliant", "stiff"]
+    [random]                       # uniform draws [low, high] (numbers, low <= high)
+    "ego.speed" = [8.0, 30.0]
+    "targets.0.gap" = [-90.0, -15.0]
+    [report]                       # optional
+    x = "ego.speed"                # the two varied keys of the outcome maps
+    y = "targets.0.gap"            # (default: the first two varied keys)
+    margin_m = 5.0                 # "safe with margin" thresholds of the classification,
+    min_distance_m = 0.5           # see steerguard.analysis.sweep.ClassifyParams
+
+A key is a dotted path into the scenario's TOML shape (:func:`scenario_to_dict` of the
+base), with a list index for targets: ``"ego.speed"``, ``"driver.behaviour"``,
+``"targets.0.gap"``, ``"mpc.Q"``, ``"faults.ey_noise"``. Each case is the base with its
+values set and is re-validated by :func:`scenario_from_dict`, so a bad combination fails
+with the case and the key named.
+
+Cases: the grid's combinations (in the order of the file, the last key varying fastest)
+times ``samples`` draws; case ``i = g * samples + j`` is grid point ``g`` with draw ``j``.
+Draw ``j`` comes from ``numpy.random.default_rng([seed, j])`` alone, so every case is
+fixed by the file (not by the order or the worker that runs it) and the grid points share
+their draws: compliant and stiff drivers meet the same traffic (a paired comparison).
+Without ``[random]`` each grid point is one case; without ``[grid]`` there is one point.
+Random draws are floats; vary integer keys (lanes, counts) on the grid.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .library import load_scenario
+from .schema import Scenario, ScenarioError, scenario_from_dict, scenario_to_dict
+
+__all__ = ["Sweep", "SweepCase", "SweepError", "read_sweep", "sweep_from_dict", "set_key",
+           "get_key"]
+
+_TOP = {"name", "description", "base", "controllers", "samples", "seed", "grid", "random",
+        "report"}
+_REPORT = {"x", "y", "margin_m", "min_distance_m"}
+
+
+class SweepError(ScenarioError):
+    """A sweep file that does not follow the schema, or a case that makes an invalid
+    scenario; the message names the file, the case (where there is one), the key and what
+    was expected."""
+
+
+def _split(key: str) -> list[str | int]:
+    parts: list[str | int] = []
+    for p in key.split("."):
+        parts.append(int(p) if p.isdigit() else p)
+    return parts
+
+
+def get_key(d: dict, key: str) -> Any:
+    """The value at dotted path ``key`` of a TOML-shaped scenario dict.
+
+    Raises
+    ------
+    KeyError
+        With a message that says which part of the path is missing.
+    """
+    node: Any = d
+    done: list[str] = []
+    for p in _split(key):
+        if isinstance(p, int):
+            if not isinstance(node, list) or not 0 <= p < len(node):
+                n = len(node) if isinstance(node, list) else 0
+                raise KeyError(f"{'.'.join(done) or key}: no entry {p} (there are {n})")
+            node = node[p]
+        else:
+            if not isinstance(node, dict) or p not in node:
+                raise KeyError(f"{'.'.join([*done, p])}: no such key")
+            node = node[p]
+        done.append(str(p))
+    return node
+
+
+def set_key(d: dict, key: str, value: Any) -> dict:
+    """Set dotted path ``key`` (``"targets.0.gap"``) of a TOML-shaped dict in place.
+
+    Tables missing on the way are created (so ``"faults.ey_noise"`` works on a base
+    without ``[faults]``; the schema then says whether the key exists); list entries must
+    exist. Returns ``d``.
+
+    Raises
+    ------
+    KeyError
+        If a list index is out of range or a path runs through a non-table value.
+    """
+    parts = _split(key)
+    node: Any = d
+    for n, p in enumerate(parts[:-1]):
+        nxt = parts[n + 1]
+        where = ".".join(str(q) for q in parts[: n + 1])
+        if isinstance(p, int):
+            if not isinstance(node, list) or not 0 <= p < len(node):
+                size = len(node) if isinstance(node, list) else 0
+                raise KeyError(f"{where}: no such entry (the base has {size})")
+            node = node[p]
+        else:
+            if not isinstance(node, dict):
+                raise KeyError(f"{where}: the path runs through a value, not a table")
+            if p not in node:
+                if isinstance(nxt, int):
+                    raise KeyError(f"{where}: no such list in the base")
+                node[p] = {}
+            node = node[p]
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or not 0 <= last < len(node):
+            raise KeyError(f"{key}: no such entry in the base")
+        node[last] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise KeyError(f"{key}: the path runs through a value, not a table")
+    return d
+
+
+@dataclass(frozen=True)
+class SweepCase:
+    """One case of a sweep: its id, the values it sets and the scenario they give."""
+
+    case: int
+    """Case id, 0 .. n_cases - 1."""
+    values: dict
+    """Varied key (dotted path) -> value of this case."""
+    scenario: dict = field(repr=False)
+    """The TOML-shaped dict of the case's scenario (picklable; validated)."""
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file (see the module docstring for the schema)."""
+
+    name: str
+    base: Scenario
+    """The base scenario (loaded and validated)."""
+    controllers: tuple[str, ...]
+    grid: tuple[tuple[str, tuple], ...] = ()
+    """(key, values) in the file's order."""
+    random: tuple[tuple[str, tuple[float, float]], ...] = ()
+    """(key, (low, high)) in the file's order."""
+    samples: int = 1
+    """Draws per grid point (1 without [random])."""
+    seed: int = 0
+    report: dict = field(default_factory=dict)
+    """The [report] table (x, y, margin_m, min_distance_m), as given."""
+    description: str = ""
+    source: str = "<dict>"
+    """Where the sweep was read from."""
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """Varied keys: grid first, then random, each in the file's order."""
+        return tuple(k for k, _ in self.grid) + tuple(k for k, _ in self.random)
+
+    @property
+    def n_grid(self) -> int:
+        """Number of grid points (1 without a grid)."""
+        return math.prod(len(v) for _, v in self.grid) if self.grid else 1
+
+    @property
+    def n_cases(self) -> int:
+        """Number of cases: grid points x samples."""
+        return self.n_grid * self.samples
+
+    @property
+    def run_controllers(self) -> tuple[str, ...]:
+        """The controllers run for each case: the sweep's, plus "none" (the unassisted
+        twin every assisted case is classed against) when it is not among them."""
+        return self.controllers if "none" in self.controllers else (*self.controllers,
+                                                                      "none")
+
+    def values(self, i: int) -> dict:
+        """The values case ``i`` sets (key -> value), from the seed and ``i`` alone."""
+        if not 0 <= i < self.n_cases:
+            raise IndexError(f"case {i}: expected 0 .. {self.n_cases - 1}")
+        g, j = divmod(i, self.samples)
+        out: dict = {}
+        if self.grid:
+            combo = next(itertools.islice(itertools.product(*(v for _, v in self.grid)), g,
+                                          None))
+            out.update(zip((k for k, _ in self.grid), combo, strict=True))
+        if self.random:
+            rng = np.random.default_rng([self.seed, j])
+            for k, (lo, hi) in self.random:
+                out[k] = float(rng.uniform(lo, hi))
+        return out
+
+    def case(self, i: int) -> SweepCase:
+        """Case ``i``: the base with its values set, re-validated.
+
+        Raises
+        ------
+        SweepError
+            Naming the sweep file, the case, its values and the scenario's complaint.
+        """
+        vals = self.values(i)
+        d = scenario_to_dict(self.base)
+        for k, v in vals.items():
+            try:
+                set_key(d, k, v)
+            except KeyError as e:
+                raise SweepError(f"{self.source}: case {i}: {e.args[0]}") from None
+        shown = ", ".join(f"{k} = {_short(v)}" for k, v in vals.items())
+        try:
+            sc = scenario_from_dict(d, f"{self.source} case {i} ({shown})")
+        except ScenarioError as e:
+            raise SweepError(str(e)) from None
+        return SweepCase(i, vals, scenario_to_dict(sc))
+
+    def cases(self) -> list[SweepCase]:
+        """Every case, in order (validating each)."""
+        return [self.case(i) for i in range(self.n_cases)]
+
+    def content_hash(self) -> str:
+        """SHA-256 of what determines the results: the base scenario (written out), the
+        controllers, grid, ranges, samples and seed (not the name, description or report)."""
+        doc = {"base": scenario_to_dict(self.base), "controllers": list(self.controllers),
+               "grid": [[k, list(v)] for k, v in self.grid],
+               "random": [[k, list(r)] for k, r in self.random],
+               "samples": self.samples, "seed": self.seed}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _short(v: Any) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else repr(v)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_key(src: str, table: str, key: Any, base: dict) -> str:
+    if not isinstance(key, str) or not key or any(not p for p in key.split(".")):
+        raise SweepError(f"{src}: {table}.{key!r}: expected a dotted scenario key such as "
+                         "\"ego.speed\" or \"targets.0.gap\"")
+    try:
+        set_key(copy.deepcopy(base), key, 0)
+    except KeyError as e:
+        raise SweepError(f"{src}: {table}.\"{key}\": {e.args[0]}") from None
+    return key
+
+
+def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -> Sweep:
+    """Build and validate a :class:`Sweep` from a dict shaped like the TOML schema.
+
+    Parameters
+    ----------
+    d : the parsed TOML.
+    source : the file name used in error messages.
+    root : folder that a relative ``base`` path is resolved against (the sweep file's).
+
+    Raises
+    ------
+    SweepError
+        Naming ``source``, the key and what was expected (a base that fails to load is
+        reported with the base's own message).
+    """
+    from .schema import CONTROLLER_KINDS  # read late: other kinds may be registered
+
+    src = str(source)
+    if not isinstance(d, dict):
+        raise SweepError(f"{src}: expected a table at the top level")
+    unknown = [k for k in d if k not in _TOP]
+    if unknown:
+        raise SweepError(f"{src}: {unknown[0]}: unknown key; expected one of "
+                         f"{', '.join(sorted(_TOP))}")
+    for r in ("base", "controllers"):
+        if r not in d:
+            raise SweepError(f"{src}: {r}: missing key")
+    for k in ("name", "description"):
+        if k in d and not isinstance(d[k], str):
+            raise SweepError(f"{src}: {k} = {d[k]!r}: expected a string")
+    base_ref = d["base"]
+    if not isinstance(base_ref, str) or not base_ref:
+        raise SweepError(f"{src}: base = {base_ref!r}: expected a scenario file or a "
+                         "library name")
+    ref = Path(base_ref)
+    if root is not None and (ref.suffix == ".toml" or len(ref.parts) > 1) and \
+            not ref.is_absolute():
+        ref = root / ref
+    try:
+        base = load_scenario(ref if ref.suffix == ".toml" or len(ref.parts) > 1 else base_ref)
+    except ScenarioError as e:
+        raise SweepError(f"{src}: base = {base_ref!r}: {e}") from None
+
+    ctl = d["controllers"]
+    if not isinstance(ctl, list) or not ctl:
+        raise SweepError(f"{src}: controllers = {ctl!r}: expected a non-empty list of "
+                         f"controller kinds ({', '.join(CONTROLLER_KINDS)})")
+    for n, k in enumerate(ctl):
+        if k not in CONTROLLER_KINDS:
+            raise SweepError(f"{src}: controllers.{n} = {k!r}: expected one of "
+                             f"{', '.join(CONTROLLER_KINDS)}")
+        if k in ctl[:n]:
+            raise SweepError(f"{src}: controllers.{n} = {k!r}: listed twice")
+
+    seed = d.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise SweepError(f"{src}: seed = {seed!r}: expected an integer >= 0")
+
+    base_dict = scenario_to_dict(base)
+    grid = d.get("grid", {})
+    if not isinstance(grid, dict):
+        raise SweepError(f"{src}: grid = {grid!r}: expected a table of key = [values]")
+    grid_items = []
+    for k, vals in grid.items():
+        _check_key(src, "grid", k, base_dict)
+        if not isinstance(vals, list) or not vals:
+            raise SweepError(f"{src}: grid.\"{k}\" = {vals!r}: expected a non-empty list of "
+                             "values")
+        for n, v in enumerate(vals):
+            if isinstance(v, (dict, list)):
+                raise SweepError(f"{src}: grid.\"{k}\".{n} = {v!r}: expected a number, "
+                                 "string or boolean")
+        grid_items.append((k, tuple(vals)))
+
+    rnd = d.get("random", {})
+    if not isinstance(rnd, dict):
+        raise SweepError(f"{src}: random = {rnd!r}: expected a table of key = [low, high]")
+    rnd_items = []
+    for k, r in rnd.items():
+        _check_key(src, "random", k, base_dict)
+        if k in grid:
+            raise SweepError(f"{src}: random.\"{k}\": also in [grid]; expected each key in "
+                             "one table")
+        if not (isinstance(r, list) and len(r) == 2 and all(_is_num(v) for v in r)
+                and r[0] <= r[1]):
+            raise SweepError(f"{src}: random.\"{k}\" = {r!r}: expected [low, high], two "
+                             "numbers with low <= high")
+        rnd_items.append((k, (float(r[0]), float(r[1]))))
+
+    if rnd_items:
+        if "samples" not in d:
+            raise SweepError(f"{src}: samples: missing key (required with [random]: the "
+                             "number of draws)")
+        samples = d["samples"]
+        if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+            raise SweepError(f"{src}: samples = {samples!r}: expected an integer >= 1")
+    else:
+        samples = d.get("samples", 1)
+        if samples != 1:
+            raise SweepError(f"{src}: samples = {samples!r}: expected 1 or none without a "
+                             "[random] table (nothing to draw)")
+
+    report = d.get("report", {})
+    if not isinstance(report, dict):
+        raise SweepError(f"{src}: report = {report!r}: expected a table")
+    bad = sorted(set(report) - _REPORT)
+    if bad:
+        raise SweepError(f"{src}: report.{bad[0]}: unknown key; expected one of "
+                         f"{', '.join(sorted(_REPORT))}")
+    varied = [k for k, _ in grid_items] + [k for k, _ in rnd_items]
+    for ax in ("x", "y"):
+        if ax in report and report[ax] not in varied:
+            raise SweepError(f"{src}: report.{ax} = {report[ax]!r}: expected one of the "
+                             f"varied keys ({', '.join(varied) or 'none'})")
+    for k in ("margin_m", "min_distance_m"):
+        if k in report and not (_is_num(report[k]) and report[k] >= 0):
+            raise SweepError(f"{src}: report.{k} = {report[k]!r}: expected a distance >= 0 m")
+
+    name = d.get("name") or (Path(src).stem if src != "<dict>" else "sweep")
+    sw = Sweep(name=name, base=base, controllers=tuple(ctl), grid=tuple(grid_items),
+               random=tuple(rnd_items), samples=samples, seed=seed, report=dict(report),
+               description=d.get("description", ""), source=src)
+    # Type errors in grid values show up on the first case that uses them: check one
+    # case per grid value now, so a bad file fails before anything runs.
+    for g in range(sw.n_grid):
+        sw.case(g * sw.samples)
+    return sw
+
+
+def read_sweep(path: str | Path) -> Sweep:
+    """Load and validate a sweep file; a relative ``base`` is taken from its folder.
+
+    Raises
+    ------
+    SweepError
+        Naming the file, the key and what was expected.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read: {e.strerror or e}") from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"{path}: not valid TOML: {e}") from None
+    return sweep_from_dict(d, str(path), root=path.parent)
