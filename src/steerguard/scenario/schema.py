@@ -62,6 +62,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from ..control.guard import MonitorParams
+from ..control.validation import ValidationParams
 from ..params import (
     IDMParams,
     MPCParams,
@@ -70,8 +72,6 @@ from ..params import (
     SteeringParams,
     VehicleParams,
 )
-from ..control.guard import MonitorParams
-from ..control.validation import ValidationParams
 from ..road import has_lane
 from ..sim.driver import DriverParams
 from ..sim.plant import PlantParams

@@ -17,8 +17,8 @@ Behaviour
     *resisting* (``resist_torque`` > 0, either behaviour): once he has felt the corrective
     torque for ``reaction_time`` he pushes against it with ``resist_torque`` on top of his
     arms' impedance (ramped in and out over ``blend_time``, for as long as he feels more
-    than ``threshold``; :attr:`Driver.resist`) and does not yield: he means to override
-    the assistance.
+    than ``threshold`` while his lane change runs; :attr:`Driver.resist`) and does not
+    yield: he means to override the assistance.
 
 The arms (SPEC section 9) default to the complement of the plant's column in the
 controller's model: J_dr = J_eq - J_s, b_dr = b_eq - b_s, k_dr = k_eq, so the plant is the
@@ -286,9 +286,13 @@ class Driver:
     def _resist(self, t: float, tau_c: float, dt: float) -> None:
         """Update :attr:`resist`: against the assistance he first felt, after the reaction
         time, ramped by resist_torque / blend_time per second up while he feels more than
-        ``threshold`` and down once he does not."""
+        ``threshold`` during his manoeuvre, and down once he does not."""
         p = self.params
-        felt = abs(tau_c) > p.threshold
+        # He fights the assistance for his manoeuvre; once it is over he is an ordinary
+        # lane-keeping driver again (else he would push against a torque that now helps
+        # him keep his new lane).
+        felt = abs(tau_c) > p.threshold and (p.maneuver != "lane-change"
+                                             or t <= p.start + p.duration)
         if self.t_felt is None and felt:
             self.t_felt = t
             self._resist_sign = -math.copysign(1.0, tau_c)
