@@ -1,0 +1,265 @@
+"""Sweeps (issue 4): file validation, dotted keys, determinism across executors, resuming,
+classification, and the new summary metrics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from steerguard.analysis.measures import lateral_iso
+from steerguard.analysis.sweep import (
+    TIMING_KEYS,
+    ClassifyParams,
+    class_rows,
+    classify,
+    failure_cause,
+    read_results,
+    run_sweep,
+)
+from steerguard.scenario.sweep import SweepError, get_key, read_sweep, set_key, sweep_from_dict
+
+# Short runs: the lane change starts at once so 6 s cover the conflict.
+_SMALL = {
+    "base": "paper", "controllers": ["rti"], "samples": 3, "seed": 5,
+    "grid": {"duration": [6.0], "driver.start": [0.5]},
+    "random": {"ego.speed": [9.0, 12.0], "targets.0.gap": [-45.0, -35.0]},
+}
+
+
+def _sweep(**over):
+    d = {**_SMALL, **over}
+    return sweep_from_dict(d, "small.toml")
+
+
+# --------------------------------------------------------------------- validation
+
+@pytest.mark.parametrize("change, words", [
+    ({"base": "no-such-scenario"}, ["small.toml", "base", "no-such-scenario"]),
+    ({"controllers": ["rti", "warp"]}, ["small.toml", "controllers.1", "'warp'", "expected"]),
+    ({"controllers": ["rti", "rti"]}, ["controllers.1", "twice"]),
+    ({"controllers": []}, ["controllers", "non-empty"]),
+    ({"samples": 0}, ["samples = 0", "integer >= 1"]),
+    ({"seed": -1}, ["seed = -1", "integer >= 0"]),
+    ({"random": {"ego.speed": [12.0, 9.0]}}, ["random.\"ego.speed\"", "low <= high"]),
+    ({"random": {"ego.speed": [1.0]}}, ["random.\"ego.speed\"", "[low, high]"]),
+    ({"random": {"targets.3.gap": [1.0, 2.0]}}, ["random.\"targets.3.gap\"", "targets.3"]),
+    ({"grid": {"driver.behaviour": []}}, ["grid.\"driver.behaviour\"", "non-empty"]),
+    ({"grid": {"driver.behaviour": ["sleepy"]}}, ["small.toml case 0", "driver.behaviour",
+                                                  "sleepy"]),
+    ({"grid": {"targets.0.speed": ["fast"]}}, ["case 0", "targets.0.speed", "expected a number"]),
+    ({"colour": 1}, ["small.toml", "colour", "unknown key"]),
+    ({"report": {"x": "mpc.Q"}}, ["report.x", "varied keys"]),
+])
+def test_sweep_file_errors_name_file_key_and_expectation(change, words):
+    with pytest.raises(SweepError) as e:
+        _sweep(**change)
+    for w in words:
+        assert w in str(e.value), str(e.value)
+
+
+def test_random_without_samples_and_samples_without_random_are_refused():
+    d = {k: v for k, v in _SMALL.items() if k != "samples"}
+    with pytest.raises(SweepError, match="samples: missing key"):
+        sweep_from_dict(d, "s.toml")
+    with pytest.raises(SweepError, match="samples = 3: expected 1 or none"):
+        sweep_from_dict({"base": "paper", "controllers": ["rti"], "samples": 3}, "s.toml")
+
+
+def test_a_bad_random_combination_names_the_case_and_key():
+    # A TV in the EV's own lane drawn onto the EV: the scenario refuses the overlap.
+    with pytest.raises(SweepError, match=r"bad.toml case \d+ .*targets.0.gap = .*overlaps"):
+        sweep_from_dict({"base": "paper", "controllers": ["none"], "samples": 20, "seed": 0,
+                         "grid": {"targets.0.lane": [0]},
+                         "random": {"targets.0.gap": [-4.0, 4.0]}}, "bad.toml").cases()
+
+
+def test_read_sweep_from_file_resolves_a_relative_base(tmp_path):
+    (tmp_path / "base.toml").write_text(
+        'name = "b"\nduration = 3.0\n[ego]\nspeed = 10.0\n')
+    (tmp_path / "s.toml").write_text(
+        'base = "base.toml"\ncontrollers = ["none"]\n[grid]\n"ego.speed" = [8.0, 9.0]\n')
+    sw = read_sweep(tmp_path / "s.toml")
+    assert sw.n_cases == 2 and sw.base.name == "b"
+    (tmp_path / "t.toml").write_text("base = \n")
+    with pytest.raises(SweepError, match="t.toml: not valid TOML"):
+        read_sweep(tmp_path / "t.toml")
+
+
+# --------------------------------------------------------------------- keys and cases
+
+def test_dotted_keys_set_nested_values_and_list_entries():
+    d = {"ego": {"speed": 10.0}, "targets": [{"gap": -40.0}, {"gap": 20.0}]}
+    set_key(d, "targets.1.gap", 25.0)
+    set_key(d, "ego.speed", 12.0)
+    set_key(d, "faults.ey_noise", 0.1)  # a missing table is created
+    assert d["targets"][1]["gap"] == 25.0 and d["ego"]["speed"] == 12.0
+    assert get_key(d, "faults.ey_noise") == 0.1
+    with pytest.raises(KeyError, match="targets.2"):
+        set_key(d, "targets.2.gap", 1.0)
+    with pytest.raises(KeyError, match="no such key"):
+        get_key(d, "ego.colour")
+
+
+def test_cases_are_fixed_by_seed_and_index_and_grid_points_share_draws():
+    sw = sweep_from_dict({"base": "paper", "controllers": ["rti"], "samples": 4, "seed": 3,
+                          "grid": {"driver.behaviour": ["compliant", "stiff"]},
+                          "random": {"ego.speed": [8.0, 14.0]}}, "g.toml")
+    assert sw.n_cases == 8 and sw.run_controllers == ("rti", "none")
+    v = [sw.values(i) for i in range(8)]
+    assert [x["driver.behaviour"] for x in v] == ["compliant"] * 4 + ["stiff"] * 4
+    assert [x["ego.speed"] for x in v[:4]] == [x["ego.speed"] for x in v[4:]]  # paired
+    assert len({x["ego.speed"] for x in v[:4]}) == 4
+    assert all(8.0 <= x["ego.speed"] <= 14.0 for x in v)
+    again = sweep_from_dict({**sw.report, "base": "paper", "controllers": ["rti"],
+                             "samples": 4, "seed": 3,
+                             "grid": {"driver.behaviour": ["compliant", "stiff"]},
+                             "random": {"ego.speed": [8.0, 14.0]}}, "other-name.toml")
+    assert again.values(6) == sw.values(6) and again.content_hash() == sw.content_hash()
+    c = sw.case(5)
+    assert c.scenario["driver"]["behaviour"] == "stiff"
+    assert c.scenario["ego"]["speed"] == v[5]["ego.speed"]
+
+
+# --------------------------------------------------------------------- running
+
+def _metrics(rows):
+    return {(r["case"], r["controller"]): {k: v for k, v in r.items() if k not in TIMING_KEYS}
+            for r in rows}
+
+
+def test_process_pool_and_dask_local_cluster_give_identical_metrics(tmp_path):
+    distributed = pytest.importorskip("distributed", reason="the dask extra is not installed")
+    sw = _sweep(samples=2)
+    run_sweep(sw, tmp_path / "pool", workers=2, progress=False)
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                       host="127.0.0.1", dashboard_address=None)
+    try:
+        run_sweep(sw, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    finally:
+        cluster.close()
+    a = _metrics(read_results(tmp_path / "pool" / "results.csv"))
+    b = _metrics(read_results(tmp_path / "dask" / "results.csv"))
+    assert len(a) == 2 * sw.n_cases
+    assert a == b
+
+
+def test_an_interrupted_sweep_resumes_running_only_the_missing_runs(tmp_path):
+    sw = _sweep()
+    total = sw.n_cases * 2
+    first = run_sweep(sw, tmp_path, workers=1, progress=False, limit=2)
+    assert (first.ran, first.remaining) == (2, total - 2)
+    # A torn last line (the process killed mid-write) is dropped, not read as a row.
+    with (tmp_path / "results.csv").open("a") as fh:
+        fh.write("99,rti,1.0,2")
+    seen = []
+    second = run_sweep(sw, tmp_path, workers=1, progress=False, on_row=seen.append)
+    done_first = {(r["case"], r["controller"]) for r in
+                  read_results(tmp_path / "results.csv")[:2]}
+    assert second.skipped == 2 and second.ran == total - 2 and second.remaining == 0
+    assert not done_first & {(r["case"], r["controller"]) for r in seen}
+    rows = read_results(tmp_path / "results.csv")
+    assert sorted((r["case"], r["controller"]) for r in rows) == sorted(
+        (i, k) for i in range(sw.n_cases) for k in ("rti", "none"))
+    assert run_sweep(sw, tmp_path, workers=1, progress=False).ran == 0
+    # The order of execution does not matter: a fresh single run gives the same rows.
+    fresh = run_sweep(sw, tmp_path / "fresh", workers=1, progress=False)
+    assert fresh.ran == total
+    assert _metrics(read_results(tmp_path / "fresh" / "results.csv")) == _metrics(rows)
+    # A changed sweep is refused in the same folder, or restarted on request.
+    other = _sweep(seed=6)
+    with pytest.raises(SweepError, match="different sweep"):
+        run_sweep(other, tmp_path, workers=1, progress=False, limit=0)
+    assert run_sweep(other, tmp_path, workers=1, progress=False, limit=1,
+                     restart=True).skipped == 0
+
+
+def test_report_is_written_with_classes_and_figures(tmp_path):
+    from steerguard.analysis.report import write_report
+
+    sw = _sweep(samples=2)
+    run_sweep(sw, tmp_path, workers=1, progress=False, keep_logs=True)
+    p = write_report(tmp_path)
+    text = p.read_text()
+    assert "## Classes per controller" in text and "| rti |" in text
+    assert (tmp_path / "distributions.png").stat().st_size > 0
+    assert (tmp_path / "map-rti.png").stat().st_size > 0
+    assert (tmp_path / "logs" / "case00000-rti" / "log.csv").exists()
+    assert len(read_results(tmp_path / "classes.csv")) == sw.n_cases
+
+
+# --------------------------------------------------------------------- classification
+
+def _row(**kw):
+    base = {"collision": False, "box_entry": False, "max_abs_torque_nm": 0.0,
+            "min_distance_m": 3.0, "box_clearance_m": None, "intervention_start_s": None,
+            "yield_s": None}
+    return {**base, **kw}
+
+
+def test_classification_against_the_unassisted_twin():
+    p = ClassifyParams()
+    danger = _row(box_entry=True, box_clearance_m=0.0)
+    acted = _row(max_abs_torque_nm=2.0, intervention_start_s=3.0, yield_s=3.3)
+    assert classify(acted, danger, p) == "avoided"
+    assert classify(_row(collision=True, max_abs_torque_nm=2.0), danger, p) == "not-avoided"
+    assert classify(acted, _row(), p) == "needless"
+    assert classify(_row(max_abs_torque_nm=0.04), _row(), p) == "quiet"  # below 0.05 Nm
+    close = _row(box_clearance_m=2.0)  # in the TV's lane 2 m from its box: no margin
+    assert classify(acted, close, p) == "marginal"
+    assert classify(_row(), close, p) == "quiet"
+    assert classify(_row(box_entry=True), _row(), p) == "induced"
+    assert classify(acted, _row(min_distance_m=0.3), p) == "marginal"
+    assert classify(acted, close, ClassifyParams(margin_m=1.0)) == "needless"
+
+
+def test_failure_causes_from_measured_quantities():
+    p = ClassifyParams()
+    on = {"max_abs_torque_nm": 3.0, "intervention_start_s": 3.0, "yield_s": 3.3,
+          "start_lane_depth_m": -0.5, "start_time_to_box_s": 2.0, "torque_limit_s": 0.0,
+          "rate_limit_s": 0.0}
+    assert failure_cause(_row(), p) == "no-intervention"
+    assert failure_cause({**on, "yield_s": None}, p) == "driver-kept-steering"
+    assert failure_cause({**on, "start_lane_depth_m": 0.3}, p) == "already-in-lane"
+    assert failure_cause({**on, "start_time_to_box_s": 0.2}, p) == "tv-too-close-at-start"
+    assert failure_cause({**on, "torque_limit_s": 0.5}, p) == "torque-limited"
+    assert failure_cause({**on, "rate_limit_s": 1.0}, p) == "rate-limited"
+    assert failure_cause(on, p) == "other"
+    rows = [{"case": 0, "controller": "none", **_row(box_entry=True)},
+            {"case": 0, "controller": "rti", **_row(box_entry=True), **on,
+             "rate_limit_s": 1.0},
+            {"case": 1, "controller": "rti", **_row()}]  # no twin: not classed
+    assert class_rows(rows, p) == [{"case": 0, "controller": "rti", "class": "not-avoided",
+                                    "cause": "rate-limited"}]
+
+
+# --------------------------------------------------------------------- metrics
+
+def test_iso_lateral_measures_on_a_known_sine():
+    # a_y = A sin(w t) with vy = 0: r vx = A sin(w t). At 0.2 Hz the 0.5 Hz filter passes
+    # nearly all (zero phase, 8th order effective: |H| = 1 / sqrt(1 + (0.4)^8) ~ 0.9997).
+    t = np.arange(0.0, 20.0, 0.01)
+    A, w, vx = 2.0, 2 * math.pi * 0.2, 20.0
+    res = lateral_iso(t, np.full_like(t, vx), np.zeros_like(t), A * np.sin(w * t) / vx)
+    assert res["max_abs_ay_mps2"] == pytest.approx(A, rel=0.01)
+    assert res["max_abs_jerk_mps3"] == pytest.approx(A * w, rel=0.03)
+    assert not res["ay_exceeded"] and not res["jerk_exceeded"]
+    big = lateral_iso(t, np.full_like(t, vx), np.zeros_like(t), 5.0 * np.sin(w * t) / vx)
+    assert big["ay_exceeded"] and big["jerk_exceeded"]  # 5 m/s^2, about 6.2 m/s^3
+
+
+def test_summary_has_the_new_metrics_on_the_paper_case():
+    from steerguard.analysis.metrics import summarize
+    from steerguard.scenario import load_scenario, run_scenario
+
+    sc = load_scenario("paper")
+    un = summarize(run_scenario(sc, "none"))
+    assert un["box_entry"] and un["min_ttc_s"] is not None and un["min_ttc_s"] > 0
+    assert un["tv0_min_headway_s"] == un["min_headway_s"]
+    assert un["torque_integral_nms"] == 0.0 and un["peak_conflict_nm"] == 0.0
+    a = summarize(run_scenario(sc, "rti"))
+    assert a["intervention_s"] > 0.5 and a["torque_integral_nms"] > 0.5
+    # The driver's sensor torque opposes the clockwise assistance while he steers left.
+    assert a["peak_conflict_nm"] > 0.5
+    assert a["start_ey_rate_m_s"] > 0 and a["start_time_to_box_s"] is not None
