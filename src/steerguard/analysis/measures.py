@@ -20,7 +20,10 @@ Safety-box entry
     TV's lane at steps where its CoG is inside that TV's box (negative: a lateral
     clearance; None if it never was inside a box). ``box_clearance_m`` is the smallest
     distance along the road from the EV's CoG to a TV's box at steps where the EV shares
-    that TV's lane (0 inside; None if it never shared a TV's lane).
+    that TV's lane (0 inside; None if it never shared a TV's lane); ``box_time_margin_s``
+    the smallest time, over those steps, until the box would reach the EV's CoG at the
+    current speeds (0 inside, None if never sharing; inf is written as None too when the
+    box never closes in).
 Lateral acceleration and jerk (ISO 11270 / UN R79 way)
     ``a_y = dv_y/dt + r v_x`` (body frame), resampled to 100 Hz, low-passed by a 4th-order
     0.5 Hz Butterworth applied forward and backward (``scipy.signal.sosfiltfilt``,
@@ -120,6 +123,7 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
     entry = False
     depth_in_box = -math.inf
     clearance = math.inf
+    time_margin = math.inf
     k0 = int(act[0]) if act.size else None
     start_depth, start_rate, start_ttb = -math.inf, None, math.inf
     for i in range(log.n_tv):
@@ -137,6 +141,15 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
         if np.any(sharing):
             dist = np.maximum(np.maximum(rear - s, s - front), 0.0)
             clearance = min(clearance, float(np.min(dist[sharing])))
+            # Time until the box reaches the EV's CoG at the current speeds (the MPC's
+            # own prediction: constant speeds, the TV not braking for the EV).
+            rel = v_ev - vt
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ttb = np.where(s < rear, np.where(rel > 1e-9, (rear - s) / rel, np.inf),
+                               np.where(s > front,
+                                        np.where(rel < -1e-9, (s - front) / -rel, np.inf),
+                                        0.0))
+            time_margin = min(time_margin, float(np.min(ttb[sharing])))
         gap = np.abs(st - s) - vp.length
         ev_behind = s < st
         v_f = np.where(ev_behind, v_ev, vt)
@@ -165,6 +178,7 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
         "box_entry": entry,
         "max_box_depth_m": _none(depth_in_box),
         "box_clearance_m": _none(clearance),
+        "box_time_margin_s": _none(time_margin) if math.isfinite(clearance) else None,
         "start_lane_depth_m": _none(start_depth),
         "start_ey_rate_m_s": start_rate,
         "start_time_to_box_s": _none(start_ttb),

@@ -81,6 +81,12 @@ class ClassifyParams:
     """"Safe with margin" needs the EV's CoG at least this far [m] along the road from a
     TV's safety box whenever its body was more than 0.1 m into that TV's lane (one car
     length: at the paper case's 9.4 m/s closing speed about half a second)."""
+    margin_s: float = 1.0
+    """... and at least this time [s] from a box at the current speeds whenever the EV was
+    in a TV's lane: the MPC's horizon (N Ts = 1 s), and with the box's own 1 s time gap
+    about 2 s to collision. A lane change that ends 5-10 m ahead of a box closing at
+    10 m/s is safe only because the TV brakes; the controller, which does not count on
+    that (SPEC section 9), acts then, and that is not needless."""
     min_distance_m: float = 0.5
     """... and the EV's body at least this far [m] from every TV's body at all times."""
     action_nm: float = 0.05
@@ -91,7 +97,7 @@ class ClassifyParams:
     would be inside its box within this time [s] of the intervention's start."""
 
     def __post_init__(self) -> None:
-        for k in ("margin_m", "min_distance_m", "action_nm", "close_time_s"):
+        for k in ("margin_m", "margin_s", "min_distance_m", "action_nm", "close_time_s"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"ClassifyParams.{k} = {v!r}: expected a number >= 0")
@@ -99,7 +105,8 @@ class ClassifyParams:
     @classmethod
     def from_report(cls, report: dict) -> ClassifyParams:
         """The thresholds a sweep's ``[report]`` table sets (defaults elsewhere)."""
-        kw = {k: float(report[k]) for k in ("margin_m", "min_distance_m") if k in report}
+        kw = {k: float(report[k]) for k in ("margin_m", "margin_s", "min_distance_m")
+              if k in report}
         return cls(**kw)
 
 
@@ -114,13 +121,15 @@ def acted(row: dict, p: ClassifyParams = ClassifyParams()) -> bool:
 
 
 def safe_with_margin(row: dict, p: ClassifyParams = ClassifyParams()) -> bool:
-    """Not unsafe, at least ``margin_m`` from every box while in a TV's lane, and at least
-    ``min_distance_m`` from every TV."""
+    """Not unsafe, at least ``margin_m`` and ``margin_s`` from every box while in a TV's
+    lane, and at least ``min_distance_m`` from every TV."""
     if is_unsafe(row):
         return False
     clear = row.get("box_clearance_m")
+    tm = row.get("box_time_margin_s")
     dist = row.get("min_distance_m")
-    return (clear is None or clear >= p.margin_m) and (dist is None or dist >= p.min_distance_m)
+    return ((clear is None or clear >= p.margin_m) and (tm is None or tm >= p.margin_s)
+            and (dist is None or dist >= p.min_distance_m))
 
 
 def classify(assisted: dict, unassisted: dict, p: ClassifyParams = ClassifyParams()) -> str:

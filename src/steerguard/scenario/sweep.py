@@ -17,8 +17,9 @@ Schema (TOML; unknown keys are errors)::
     [report]                       # optional
     x = "ego.speed"                # the two varied keys of the outcome maps
     y = "targets.0.gap"            # (default: the first two varied keys)
-    margin_m = 5.0                 # "safe with margin" thresholds of the classification,
-    min_distance_m = 0.5           # see steerguard.analysis.sweep.ClassifyParams
+    margin_m = 5.0                 # "safe with margin" thresholds of the classification
+    margin_s = 1.0                 # (m, s, m), see steerguard.analysis.sweep.ClassifyParams
+    min_distance_m = 0.5
 
 A key is a dotted path into the scenario's TOML shape (:func:`scenario_to_dict` of the
 base), with a list index for targets: ``"ego.speed"``, ``"driver.behaviour"``,
@@ -57,7 +58,7 @@ __all__ = ["Sweep", "SweepCase", "SweepError", "read_sweep", "sweep_from_dict", 
 
 _TOP = {"name", "description", "base", "controllers", "samples", "seed", "grid", "random",
         "report"}
-_REPORT = {"x", "y", "margin_m", "min_distance_m"}
+_REPORT = {"x", "y", "margin_m", "margin_s", "min_distance_m"}
 
 
 class SweepError(ScenarioError):
@@ -379,9 +380,9 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
         if ax in report and report[ax] not in varied:
             raise SweepError(f"{src}: report.{ax} = {report[ax]!r}: expected one of the "
                              f"varied keys ({', '.join(varied) or 'none'})")
-    for k in ("margin_m", "min_distance_m"):
+    for k in ("margin_m", "margin_s", "min_distance_m"):
         if k in report and not (_is_num(report[k]) and report[k] >= 0):
-            raise SweepError(f"{src}: report.{k} = {report[k]!r}: expected a distance >= 0 m")
+            raise SweepError(f"{src}: report.{k} = {report[k]!r}: expected a number >= 0")
 
     name = d.get("name") or (Path(src).stem if src != "<dict>" else "sweep")
     sw = Sweep(name=name, base=base, controllers=tuple(ctl), grid=tuple(grid_items),
