@@ -97,7 +97,7 @@ def summarize(log: RunLog) -> dict:
     intervention_start_s : first time |tau_c| > 0.05 Nm [s]; None if never
     max_abs_torque_nm : max |tau_c| [Nm]
     max_abs_torque_rate_nm_s : max |change of tau_c between consecutive held moves| / Ts
-        [Nm/s] (the rate of (13d); tau_c is a staircase of moves held Ts each)
+        [Nm/s] (the rate of (13d); since issue 5 the monitor ramps tau_c at the plant step)
     box_intrusion_s : time [s] the EV's body spent in a TV's lane within that TV's safety
         box (9) (union over TVs)
     solve_ms_median, solve_ms_p99 : solve wall times [ms]; None for the null controller
