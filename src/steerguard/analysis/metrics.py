@@ -112,6 +112,8 @@ def summarize(log: RunLog) -> dict:
     start_lane_depth_m, start_ey_rate_m_s, start_time_to_box_s (at the intervention start).
     and the safety layer's (issue 5, :func:`safety_counts`): limit_violations, fallbacks,
     invalid_measurements, override_s.
+    and, for a run through a CAN bus only, can: the bus counters of ``meta["can"]``
+    (rejected frames per reason, timeouts per message, fault ticks, ...).
     """
     vp = _params(log, "vehicle", VehicleParams)
     road = _params(log, "road", RoadParams)
@@ -184,6 +186,8 @@ def summarize(log: RunLog) -> dict:
     out.update(lane_measures(log, vp, road, safety, act))
     out.update(adaptation(log))
     out.update(safety_counts(log))
+    if "can" in log.meta:  # a run through a CAN bus (adapters.can.can_in_the_loop)
+        out["can"] = log.meta["can"]
     return out
 
 
