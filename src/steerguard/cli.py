@@ -3,7 +3,7 @@
 ::
 
     steerguard run SCENARIO [--no-assist] [--controller rti|exact|none|angle-mpc] [--out DIR]
-                            [--traffic ours|sumo]
+                            [--traffic ours|sumo] [--bus virtual|socketcan [--channel NAME]]
     steerguard scenarios
     steerguard plot DIR
     steerguard demo [--out DIR]
@@ -13,6 +13,7 @@
     steerguard sweep SWEEP --out DIR [--workers N] [--scheduler ADDRESS] [--keep-logs]
     steerguard commonroad import FILE.xml --out FILE.toml [driver options]
     steerguard commonroad export RUNDIR --out FILE.xml [--dt 0.1]
+    steerguard can-node [--interface virtual|socketcan] [--channel NAME] [...]
 
 Bad input (an unknown scenario, a malformed scenario file, a missing folder) exits with
 status 2 and a one-line reason on stderr.
@@ -41,6 +42,8 @@ def _fmt(v) -> str:
         return "yes" if v else "no"
     if isinstance(v, float):
         return f"{v:.4g}"
+    if isinstance(v, dict):  # e.g. the CAN counters: {rejected: {crc: 3}, timeouts: {}}
+        return "{" + ", ".join(f"{k}: {_fmt(x)}" for k, x in v.items()) + "}"
     return str(v)
 
 
@@ -69,12 +72,29 @@ def _load(name: str):
         raise _UsageError(str(e)) from None
 
 
-def _run_one(sc, kind: str, out: Path | None, traffic: str = "ours") -> dict:
+def _run_on_bus(sc, kind: str, traffic: str, bus: str, channel: str | None):
+    """Software in the loop: the controller as a CAN node behind a python-can bus."""
+    try:
+        from .adapters.can.sil import CanBusError, can_in_the_loop
+    except ImportError as e:
+        raise _UsageError(f"--bus {bus}: needs the 'can' extra: pip install "
+                          f"'steerguard[can]' ({e})") from None
+    try:
+        return can_in_the_loop(sc, bus, channel, kind=kind, traffic=traffic)
+    except CanBusError as e:
+        raise _UsageError(f"--bus {bus}: {e}") from None
+
+
+def _run_one(sc, kind: str, out: Path | None, traffic: str = "ours", bus: str | None = None,
+             channel: str | None = None) -> dict:
     from .analysis.metrics import summarize, write_summary
     from .scenario import run_scenario
 
     try:
-        log = run_scenario(sc, kind, traffic=traffic)
+        if bus is None:
+            log = run_scenario(sc, kind, traffic=traffic)
+        else:
+            log = _run_on_bus(sc, kind, traffic, bus, channel)
     except (RuntimeError, ValueError) as e:
         if traffic == "ours":
             raise
@@ -102,8 +122,13 @@ def cmd_run(args) -> int:
     kind = "none" if args.no_assist else (args.controller or sc.controller)
     out = Path(args.out) if args.out else None
     traffic = getattr(args, "traffic", "ours")
-    summary = _run_one(sc, kind, out, traffic)
+    bus = getattr(args, "bus", None)
+    if bus is None and getattr(args, "channel", None) is not None:
+        raise _UsageError("--channel needs --bus")
+    summary = _run_one(sc, kind, out, traffic, bus, getattr(args, "channel", None))
     label = kind if traffic == "ours" else f"{kind}, {traffic} traffic"
+    if bus is not None:
+        label += f", through CAN ({bus})"
     print(f"{sc.name} ({label})" + (f" -> {out}" if out else ""))
     _print_summary(summary)
     return 0
@@ -304,6 +329,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--traffic", choices=("ours", "sumo"), default="ours",
                    help="who drives the TVs: our IDM (default) or Eclipse SUMO's (extra "
                         "sumo: pip install 'steerguard[sumo]')")
+    p.add_argument("--bus", choices=("virtual", "socketcan"), default=None,
+                   help="software in the loop: run the controller as a CAN node and pass "
+                        "sensor frames and torque commands through this python-can "
+                        "interface, node and simulator in this process (extra can)")
+    p.add_argument("--channel", metavar="NAME", default=None,
+                   help="the bus channel (default: a private name for virtual, can0 for "
+                        "socketcan)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios, one a line",
@@ -338,6 +370,9 @@ def _parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
     _add_sweep(sub)
     _add_commonroad(sub)
+    from .adapters.can.cli import add_can_node_parser  # standard library only at import
+
+    add_can_node_parser(sub)
     return ap
 
 
