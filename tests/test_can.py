@@ -410,7 +410,7 @@ def test_controller_proxy_matches_direct_controller(buses):
         got = proxy.step(obs)
         np.testing.assert_allclose(got.moves, want, atol=Q_TORQUE)
         assert got.dt == TS
-    assert len(proxy.history) == 16
+    assert len(proxy.statuses) == 16
 
 
 def test_proxy_fault_schedule_times_out(buses):
@@ -420,7 +420,7 @@ def test_proxy_fault_schedule_times_out(buses):
                                faults=lambda t: {"*": "drop"} if t >= 1.0 else None)
     moves = np.concatenate([proxy.step(make_obs(0.2 * i)).moves for i in range(15)])
     assert moves[9] == pytest.approx(1.0) and moves[-1] == 0.0
-    assert proxy.history[-1].fault == "input_timeout"
+    assert proxy.statuses[-1].fault == "input_timeout"
 
 
 def test_run_in_real_time_and_cli(buses):

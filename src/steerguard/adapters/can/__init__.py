@@ -6,7 +6,8 @@
 - :mod:`.node`: :class:`CanNode`, the controller behind validation and the safety monitor
   on a bus;
 - :mod:`.sil`: :class:`CanSensorPublisher` (sensors and EPS side) and
-  :class:`CanControllerProxy` for software in the loop;
+  :class:`CanControllerProxy` for software in the loop, :func:`can_in_the_loop` for
+  a whole scenario through the bus;
 - :mod:`.cli`: ``steerguard can-node`` (importable without the extra).
 
 Names are loaded lazily, so ``import steerguard.adapters.can`` works without the extra
@@ -21,6 +22,7 @@ __all__ = [
     "DBC_PATH", "load_dbc", "CanCodec", "CanEncodeError", "E2EReceiver", "Decoded",
     "CanNode", "NodeStatus", "CanSensorPublisher", "CanControllerProxy", "CommandFrame",
     "sensor_signals", "add_can_node_parser", "main_can_node",
+    "can_in_the_loop", "open_bus", "CanBusError",
 ]
 
 _WHERE = {
@@ -28,6 +30,7 @@ _WHERE = {
     "E2EReceiver": "codec", "Decoded": "codec",
     "CanNode": "node", "NodeStatus": "node",
     "CanSensorPublisher": "sil", "CanControllerProxy": "sil", "CommandFrame": "sil",
+    "can_in_the_loop": "sil", "open_bus": "sil", "CanBusError": "sil",
     "sensor_signals": "frames",
     "add_can_node_parser": "cli", "main_can_node": "cli",
 }

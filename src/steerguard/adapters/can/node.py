@@ -203,6 +203,9 @@ class CanNode:
         """Status of the last tick."""
         self.last_observation: Observation | None = None
         """Observation given to the validator at the last solve."""
+        self.last_validation = None
+        """The validator's verdict (:class:`~steerguard.control.validation.
+        ValidationResult`) at the last solve attempt; None without a validator."""
         self.receiver.reset()
         self.receiver.rejected.clear()
         self.receiver.rejected_by_message.clear()
@@ -385,6 +388,7 @@ class CanNode:
         self.last_observation = obs
         if self.validator is not None:
             res = self.validator.check(obs)
+            self.last_validation = res
             if res.obs is None:
                 # "reject" skips this sample (the plan is held); anything else fades out.
                 return ("none" if res.action == "reject" else "invalid_input"), False

@@ -13,13 +13,17 @@ Two ways to put a simulation through the bus:
   ``tau_c`` until the next step;
 - :class:`CanControllerProxy`, a :class:`~steerguard.control.base.Controller` that does
   the above for one solve period per ``step(obs)``, so a simulator written against the
-  controller protocol runs through CAN unchanged.
+  controller protocol runs through CAN unchanged;
+- :func:`can_in_the_loop`, a whole scenario through the bus: the scenario's controller in
+  a node, the simulator's sensors published, the command read back applied (what
+  ``steerguard run SCENARIO --bus virtual`` runs).
 """
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import can
 import numpy as np
@@ -28,7 +32,8 @@ from ...state import Command, Observation, StepInfo
 from .codec import CanCodec, E2EReceiver
 from .frames import N_SLOTS, sensor_signals
 
-__all__ = ["CommandFrame", "CanSensorPublisher", "CanControllerProxy", "FAULT_KINDS"]
+__all__ = ["CommandFrame", "CanSensorPublisher", "CanControllerProxy", "FAULT_KINDS",
+           "CanBusError", "open_bus", "can_in_the_loop"]
 
 FAULT_KINDS = ("crc", "repeat", "drop")
 """Faults :meth:`CanSensorPublisher.publish` can inject per message: a corrupted checksum,
@@ -202,26 +207,194 @@ class CanControllerProxy:
         self.publisher = publisher
         self.faults = faults
         self.mpc = node.mpc
-        self.history: list = []
+        self.statuses: list = []
         """NodeStatus of every tick since the last reset."""
+
+    # The node's controller's diagnostics, as the simulator records them for any controller
+    # (its optional ``observe`` hook is deliberately not forwarded: through CAN the
+    # controller sees only what arrives on the bus).
+    @property
+    def identified(self):
+        """The node's controller's online estimate (None when it does not identify)."""
+        return getattr(self.node.controller, "identified", None)
+
+    @property
+    def history(self):
+        """The node's controller's per-solve model history (None when it has none)."""
+        return getattr(self.node.controller, "history", None)
 
     def reset(self) -> None:
         """Reset the node (and through it the controller, validator and monitor)."""
         self.node.reset()
-        self.history.clear()
+        self.statuses.clear()
 
     def step(self, obs: Observation) -> Command:
-        """Run one solve period through the bus; return the torques the EPS applied."""
+        """Run one solve period through the bus; return the torques the EPS applied.
+
+        The info is the node's controller's record of the solve made in this period
+        (wrapped in a :class:`~steerguard.control.guarded.GuardedStepInfo` with the node
+        validator's verdict, as the direct path's); when the node did not solve in this
+        period it is a fresh "fallback-ramp" (node faulted: the torque fades) or
+        "fallback-hold" (sample rejected by the validator: the plan is held) record, so a
+        log never repeats an old plan.
+        """
         Ts = self.mpc.Ts
-        moves = []
+        moves, ticks = [], []
+        solves0 = self.node.solves
+        self.node.last_validation = None
         for k in range(self.mpc.moves_per_solve):
             t = obs.t + k * Ts
             o = obs if k == 0 else replace(obs, t=t)
             self.publisher.publish(o, self.faults(t) if self.faults else None)
             st = self.node.step(t)
             if st is not None:
-                self.history.append(st)
+                self.statuses.append(st)
+                ticks.append(st)
             self.publisher.read_command(t)
             moves.append(self.publisher.applied_torque)
-        info = self.node.last_info if self.node.last_info is not None else StepInfo("can")
-        return Command(np.asarray(moves), Ts, info)
+        return Command(np.asarray(moves), Ts, self._info(ticks, self.node.solves > solves0))
+
+    def _info(self, ticks: list, solved: bool) -> StepInfo:
+        from ...control.guarded import GuardedStepInfo  # the direct path's record type
+
+        if solved and self.node.last_info is not None:
+            info = self.node.last_info
+        else:
+            fault = next((st.fault for st in ticks if st.fault != "none"), "none")
+            info = StepInfo("fallback-ramp" if fault != "none" else "fallback-hold",
+                            message=f"can node: {fault if fault != 'none' else 'no solve'}")
+        res = self.node.last_validation
+        if res is None:
+            return info
+        base = {f.name: getattr(info, f.name) for f in fields(StepInfo)}
+        return GuardedStepInfo(**base, inner=info if solved else None, validation=res)
+
+
+def open_bus(interface: str, channel: str) -> can.BusABC:
+    """Open a python-can bus, turning every way of failing into one :class:`CanBusError`.
+
+    Parameters
+    ----------
+    interface : str
+        python-can interface ("virtual", "socketcan", ...).
+    channel : str
+        Channel name ("can0"; any name for ``virtual``).
+
+    Raises
+    ------
+    CanBusError
+        When the interface is unknown or unavailable (no SocketCAN in this kernel, no
+        such device, ...).
+    """
+    try:
+        return can.Bus(interface=interface, channel=channel)
+    except (can.CanError, OSError, ValueError, ImportError) as e:
+        raise CanBusError(f"cannot open CAN interface {interface!r} channel {channel!r}: "
+                          f"{e}") from None
+
+
+class CanBusError(RuntimeError):
+    """A bus could not be opened (unknown or unavailable interface or channel)."""
+
+
+def can_in_the_loop(scenario, interface: str = "virtual", channel: str | None = None, *,
+                    kind: str | None = None,
+                    faults: Callable[[float], Mapping[str, str] | None] | None = None,
+                    traffic: str = "ours", node_monitor: bool = False,
+                    timeout: float = 0.3):
+    """Simulate ``scenario`` with its controller running as a :class:`~.node.CanNode`
+    behind a real python-can bus (software in the loop).
+
+    The simulator's sensors are published as the DBC's frames by a
+    :class:`CanSensorPublisher` on one bus, the node receives them on a second bus on the
+    same channel, solves, and sends SG_TorqueCmd; the command read back from the bus is
+    what the simulator's EPS applies (through its own safety monitor, at every plant step,
+    as in every run). Node and simulator are in one process; with ``interface="socketcan"``
+    the frames go through the kernel's CAN device (its local loopback delivers each
+    socket's frames to the other), with ``"virtual"`` through python-can's in-process bus.
+
+    Equivalence with the direct run (:func:`~steerguard.scenario.run_scenario`), by
+    construction: the node runs the very controller :func:`~steerguard.scenario.
+    build_controller` builds (the MPC and its fail hook) with the very validator
+    (``scenario.validation``) in front, and -- by default -- no monitor of its own,
+    because the direct path has none either (``GuardedController(monitor=None)``): the
+    one safety monitor is the EPS's, which filters every command in both paths. The
+    node's own absolute and per-Ts rate limiter stays (it never binds on a command that
+    obeys (13c)-(13d)). What remains different is the DBC's quantisation of every signal
+    (e.g. torque 0.001 Nm, wheel angle 5e-5 rad), and what the node does when it does not
+    solve: faulted (stale inputs) it fades through its limiter and the EPS monitor; a
+    sample the validator rejects holds the last command (the direct path lets go).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    interface : str
+        python-can interface: "virtual" or "socketcan" (any other python-can interface
+        that delivers one process's frames between two of its buses works too).
+    channel : str, optional
+        Channel; default a fresh private name for "virtual", "can0" otherwise.
+    kind : str, optional
+        Controller kind (default the scenario's).
+    faults : callable, optional
+        ``faults(t) -> {message or "*": "crc" | "repeat" | "drop"}`` injected into the
+        sensor frames published at time t [s] (see :meth:`CanSensorPublisher.publish`).
+    traffic : str
+        Traffic model, see :func:`~steerguard.scenario.run.traffic_model`.
+    node_monitor : bool
+        Also run a :class:`~steerguard.control.guard.SafetyMonitor` with
+        ``scenario.monitor`` in the node, filtering each Ts command (as on a car, where the
+        node cannot rely on the EPS's); off by default (see above).
+    timeout : float
+        The node's input timeout [s].
+
+    Returns
+    -------
+    RunLog
+        The simulator's log; ``meta["can"]`` holds the interface and channel and the
+        node's counters (ticks, solves, accepted, ignored, lost, rejected per reason,
+        timeouts per message, fault ticks per fault) and the EPS side's rejected commands.
+
+    Raises
+    ------
+    CanBusError
+        When the bus cannot be opened.
+    """
+    from ...control.guard import SafetyMonitor
+    from ...control.guarded import GuardedController
+    from ...scenario.run import build_controller, traffic_model
+    from ...sim.loop import simulate
+    from .node import CanNode
+
+    kind = scenario.controller if kind is None else kind
+    factory = traffic_model(traffic)
+    ctrl = build_controller(scenario, kind)
+    validator = None
+    if isinstance(ctrl, GuardedController):  # the node does the guarding itself
+        ctrl, validator = ctrl.controller, ctrl.validator
+    if channel is None:
+        channel = f"steerguard-sil-{uuid.uuid4().hex[:12]}" if interface == "virtual" \
+            else "can0"
+    sensor_bus = open_bus(interface, channel)
+    try:
+        node_bus = open_bus(interface, channel)
+    except CanBusError:
+        sensor_bus.shutdown()
+        raise
+    try:
+        node = CanNode(node_bus, ctrl, validator=validator, timeout=timeout,
+                       monitor=SafetyMonitor(scenario.monitor) if node_monitor else None)
+        road = scenario.road
+        pub = CanSensorPublisher(sensor_bus, node.codec, lane_width=road.lane_width,
+                                 lanes_left=road.lanes_left, lanes_right=road.lanes_right)
+        proxy = CanControllerProxy(node, pub, faults=faults)
+        proxy.kind = kind
+        log = simulate(scenario, proxy, traffic=factory)
+    finally:
+        sensor_bus.shutdown()
+        node_bus.shutdown()
+    log.meta["controller"] = kind
+    log.meta["traffic"] = traffic
+    log.meta["can"] = {"interface": interface, "channel": channel,
+                       "node_monitor": bool(node_monitor), **node.counters(),
+                       "eps_rejected": dict(pub.receiver.rejected)}
+    return log
