@@ -217,12 +217,14 @@ def test_classification_against_the_unassisted_twin():
 def test_failure_causes_from_measured_quantities():
     p = ClassifyParams()
     on = {"max_abs_torque_nm": 3.0, "intervention_start_s": 3.0, "yield_s": 3.3,
-          "start_lane_depth_m": -0.5, "start_time_to_box_s": 2.0, "torque_limit_s": 0.0,
+          "start_lane_depth_m": -0.5, "start_ey_rate_m_s": 0.3, "torque_limit_s": 0.0,
           "rate_limit_s": 0.0}
     assert failure_cause(_row(), p) == "no-intervention"
     assert failure_cause({**on, "yield_s": None}, p) == "driver-kept-steering"
     assert failure_cause({**on, "start_lane_depth_m": 0.3}, p) == "already-in-lane"
-    assert failure_cause({**on, "start_time_to_box_s": 0.2}, p) == "tv-too-close-at-start"
+    # 0.6 m from entering at 0.3 m/s: 2 s of room; at 1.5 m/s only 0.4 s.
+    assert failure_cause({**on, "start_ey_rate_m_s": 1.5}, p) == "tv-too-close-at-start"
+    assert failure_cause({**on, "start_ey_rate_m_s": 0.6}, p) == "late-onset"  # 1 s
     assert failure_cause({**on, "torque_limit_s": 0.5}, p) == "torque-limited"
     assert failure_cause({**on, "rate_limit_s": 1.0}, p) == "rate-limited"
     assert failure_cause(on, p) == "other"

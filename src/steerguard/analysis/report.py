@@ -16,7 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep import CAUSES, CLASSES, ClassifyParams, class_rows, read_results
+from .sweep import (
+    CAUSES,
+    CLASSES,
+    ClassifyParams,
+    class_rows,
+    read_results,
+    time_to_entry,
+)
 
 __all__ = ["write_report", "headline", "PERCENTILE_KEYS"]
 
@@ -151,8 +158,12 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
                "acted); `driver-kept-steering` (the driver never gave up his manoeuvre: 5 Nm "
                "only slows a driver who insists); `already-in-lane` (at the intervention's "
                "start the body was already more than 0.1 m into the TV's lane); "
-               f"`tv-too-close-at-start` (the EV's CoG within {params.close_time_s:g} s of the "
-               "box at constant speeds when the intervention started); `torque-limited` "
+               f"`tv-too-close-at-start` (when the intervention started, the EV's body was "
+               f"within {params.close_time_s:g} s, at its lateral speed then, of entering "
+               f"the TV's lane); `late-onset` (less than {params.onset_s:g} s: the compliant "
+               "driver's reaction and blend, 0.8 s, plus the torque ramp; the MPC acts only "
+               "when its 1 s prediction, in which the driver lets go, violates the bounds); "
+               "`torque-limited` "
                "(|tau_c| reached the torque limit); `rate-limited` (ramping at the rate limit "
                "for at least 0.4 s: the lane change too fast for 5 Nm/s); `other`.", ""]
         asst = {(r["case"], r["controller"]): r for r in ok}
@@ -161,12 +172,17 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
         for a, b in groups:
             sel = [asst[(c["case"], c["controller"])] for c in fails if c["controller"] == a
                    and (not group or by_case[c["case"]].get(group) == b)]
-            body.append([a, str(b), str(len(sel))] + [
+            tte = np.array([x for x in map(time_to_entry, sel) if x is not None])
+            body.append([a, str(b), str(len(sel)), str(sum(bool(r.get("collision"))
+                                                          for r in sel)),
+                         _num(float(np.median(tte))) if tte.size
+                         else "-"] + [
                 _num(float(np.median(v))) if (v := _values(sel, k)).size else "-"
-                for k in ("start_time_to_box_s", "start_ey_rate_m_s", "start_lane_depth_m",
+                for k in ("start_ey_rate_m_s", "start_lane_depth_m",
                           "max_abs_torque_nm", "rate_limit_s", "peak_conflict_nm",
                           "max_box_depth_m")])
-        md.append(_table(["controller", group or "group", "n", "time to box at start [s]",
+        md.append(_table(["controller", group or "group", "n", "collided",
+                          "time to lane entry at start [s]",
                           "lateral speed at start [m/s]", "lane depth at start [m]",
                           "peak torque [Nm]", "at rate limit [s]", "peak conflict [Nm]",
                           "max depth in box [m]"], body))

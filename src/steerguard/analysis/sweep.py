@@ -54,16 +54,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..scenario.sweep import Sweep, SweepError
+from .measures import ENTRY_DEPTH_M
 
 __all__ = ["run_sweep", "read_results", "classify", "failure_cause", "class_rows",
            "ClassifyParams", "SweepRun", "CLASSES", "CAUSES", "TIMING_KEYS", "is_unsafe",
-           "acted"]
+           "acted", "time_to_entry"]
 
 CLASSES = ("avoided", "not-avoided", "needless", "quiet", "marginal", "induced")
 """The classes of an assisted case against its unassisted twin."""
 
 CAUSES = ("no-intervention", "driver-kept-steering", "already-in-lane",
-          "tv-too-close-at-start", "torque-limited", "rate-limited", "other")
+          "tv-too-close-at-start", "late-onset", "torque-limited", "rate-limited", "other")
 """Causes of a failure, in the order :func:`failure_cause` tests them."""
 
 TIMING_KEYS = ("solve_ms_median", "solve_ms_p99")
@@ -93,11 +94,21 @@ class ClassifyParams:
     """|tau_c| [Nm] above which the assistance counts as acting (the summaries'
     intervention threshold)."""
     close_time_s: float = 0.5
-    """A failure's TV was "too close at the start" when the EV's CoG, at constant speeds,
-    would be inside its box within this time [s] of the intervention's start."""
+    """A failure's TV was "too close at the start" when the EV's body, at its lateral speed
+    at the intervention's start, was within this time [s] of entering the TV's lane (the
+    driver needs 0.3 s to react to the torque, and the torque 0.1 s per 0.5 Nm)."""
+
+    onset_s: float = 1.5
+    """A failure's intervention had a "late onset" when it started less than this time [s]
+    before the EV's body would enter the TV's lane at its lateral speed then: the
+    compliant driver's 0.3 s reaction and 0.5 s blend plus 0.7 s of torque ramp at 5 Nm/s
+    to the 3.5 Nm of the paper case. The MPC starts when its 1 s prediction, which
+    assumes the driver lets go of his intent, violates the bounds; the driver keeps
+    steering for those 0.8 s."""
 
     def __post_init__(self) -> None:
-        for k in ("margin_m", "margin_s", "min_distance_m", "action_nm", "close_time_s"):
+        for k in ("margin_m", "margin_s", "min_distance_m", "action_nm", "close_time_s",
+                  "onset_s"):
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"ClassifyParams.{k} = {v!r}: expected a number >= 0")
@@ -156,8 +167,11 @@ def failure_cause(row: dict, p: ClassifyParams = ClassifyParams()) -> str:
     ``no-intervention``: the assistance never acted. ``driver-kept-steering``: the driver
     never gave up his manoeuvre (no ``yield_s``), so 5 Nm only slowed him.
     ``already-in-lane``: at the intervention's start the EV's body was already more than
-    0.1 m into the TV's lane. ``tv-too-close-at-start``: its CoG would have been inside the
-    box within ``close_time_s`` at constant speeds. ``torque-limited``: |tau_c| reached the
+    0.1 m into the TV's lane. ``tv-too-close-at-start``: the assistance started (because
+    the TV's box came up beside the EV) when the EV's body, at its lateral speed then, was
+    less than ``close_time_s`` from entering the lane (:func:`time_to_entry`): too late for
+    any torque within the rate limit. ``late-onset``: less than ``onset_s`` (see
+    :class:`ClassifyParams`). ``torque-limited``: |tau_c| reached the
     torque limit. ``rate-limited``: the torque ramped at the rate limit for at least 0.4 s
     without reaching the torque limit: the lane change was too fast for 5 Nm/s.
     """
@@ -168,14 +182,29 @@ def failure_cause(row: dict, p: ClassifyParams = ClassifyParams()) -> str:
     depth = row.get("start_lane_depth_m")
     if depth is not None and depth > 0.1:
         return "already-in-lane"
-    ttb = row.get("start_time_to_box_s")
-    if ttb is not None and ttb < p.close_time_s:
+    tte = time_to_entry(row)
+    if tte is not None and tte < p.close_time_s:
         return "tv-too-close-at-start"
+    if tte is not None and tte < p.onset_s:
+        return "late-onset"
     if (row.get("torque_limit_s") or 0.0) > 0.0:
         return "torque-limited"
     if (row.get("rate_limit_s") or 0.0) >= 0.4:
         return "rate-limited"
     return "other"
+
+
+def time_to_entry(row: dict) -> float | None:
+    """Time [s] the EV had, at the intervention's start, before its body would be 0.1 m
+    into the TV's lane at its lateral speed then (0 if already in; None if it was not
+    moving toward the lane, or the assistance never acted)."""
+    depth, rate = row.get("start_lane_depth_m"), row.get("start_ey_rate_m_s")
+    if depth is None or rate is None:
+        return None
+    room = ENTRY_DEPTH_M - depth
+    if room <= 0:
+        return 0.0
+    return room / rate if rate > 1e-9 else None
 
 
 def class_rows(rows: Iterable[dict], p: ClassifyParams = ClassifyParams()) -> list[dict]:
