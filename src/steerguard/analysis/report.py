@@ -247,33 +247,22 @@ def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) ->
     asst = {(r["case"], r["controller"]): r for r in rows}
     ctls = list(dict.fromkeys(c["controller"] for c in classes))
     if x and y:
+        # One row of maps per driver behaviour: the grid points share their draws, so
+        # their points coincide and would hide each other in one panel.
+        group = _group_key(meta)
+        twin = {r["case"]: r for r in rows if r["controller"] == "none"}
+        levels = list(dict.fromkeys(twin[c["case"]].get(group) for c in classes)) \
+            if group else [None]
         for ctl in ctls:
-            sel = [c for c in classes if c["controller"] == ctl]
-            rs = [asst[(c["case"], ctl)] for c in sel]
-            fig = Figure(figsize=(15, 4.6), layout="constrained")
-            axs = fig.subplots(1, 3)
-            xs = np.array([r[x] for r in rs], dtype=float)
-            ys = np.array([r[y] for r in rs], dtype=float)
-            for cl in CLASSES:
-                m = np.array([c["class"] == cl for c in sel])
-                if m.any():
-                    axs[0].scatter(xs[m], ys[m], s=12, c=_COLOURS[cl], label=f"{cl} ({m.sum()})")
-            axs[0].legend(fontsize=7, loc="best")
-            axs[0].set_title(f"{ctl}: class")
-            for ax, key, title, cmap in ((axs[1], "max_abs_torque_nm", "peak |tau_c| [Nm]",
-                                          "viridis"),
-                                         (axs[2], "min_distance_m", "min distance [m]",
-                                          "magma")):
-                v = np.array([r.get(key) if r.get(key) is not None else np.nan for r in rs],
-                             dtype=float)
-                sc = ax.scatter(xs, ys, s=12, c=v, cmap=cmap)
-                fig.colorbar(sc, ax=ax)
-                ax.set_title(f"{ctl}: {title}")
-            for ax in axs:
-                ax.set_xlabel(x)
-                ax.set_ylabel(y)
+            fig = Figure(figsize=(15, 4.4 * len(levels)), layout="constrained")
+            axs = np.atleast_2d(fig.subplots(len(levels), 3))
+            for row_axs, lev in zip(axs, levels, strict=True):
+                sel = [c for c in classes if c["controller"] == ctl
+                       and (group is None or twin[c["case"]].get(group) == lev)]
+                _map_row(fig, row_axs, [asst[(c["case"], ctl)] for c in sel], sel, x, y,
+                         f"{ctl}" + (f", {lev}" if lev is not None else ""))
             p = folder / f"map-{ctl}.png"
-            fig.savefig(p, dpi=90)
+            fig.savefig(p, dpi=80)
             files.append(p)
     all_ctls = list(dict.fromkeys(r["controller"] for r in rows))
     show = PERCENTILE_KEYS[:8]
@@ -289,3 +278,25 @@ def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) ->
     fig.savefig(p, dpi=90)
     files.append(p)
     return files
+
+
+def _map_row(fig, axs, rs: list[dict], sel: list[dict], x: str, y: str, title: str) -> None:
+    """Class, peak torque and minimum distance over (x, y) for one controller and group."""
+    xs = np.array([r[x] for r in rs], dtype=float)
+    ys = np.array([r[y] for r in rs], dtype=float)
+    for cl in CLASSES:
+        m = np.array([c["class"] == cl for c in sel], dtype=bool)
+        if m.any():
+            axs[0].scatter(xs[m], ys[m], s=12, c=_COLOURS[cl], label=f"{cl} ({m.sum()})")
+    axs[0].legend(fontsize=7, loc="best")
+    axs[0].set_title(f"{title}: class")
+    for ax, key, label, cmap in ((axs[1], "max_abs_torque_nm", "peak |tau_c| [Nm]", "viridis"),
+                                 (axs[2], "min_distance_m", "min distance [m]", "magma")):
+        v = np.array([r.get(key) if r.get(key) is not None else np.nan for r in rs],
+                     dtype=float)
+        sc = ax.scatter(xs, ys, s=12, c=v, cmap=cmap)
+        fig.colorbar(sc, ax=ax)
+        ax.set_title(f"{title}: {label}")
+    for ax in axs:
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
