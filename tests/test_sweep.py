@@ -141,8 +141,11 @@ def test_process_pool_and_dask_local_cluster_give_identical_metrics(tmp_path):
         cluster.close()
     a = _metrics(read_results(tmp_path / "pool" / "results.csv"))
     b = _metrics(read_results(tmp_path / "dask" / "results.csv"))
-    assert len(a) == 2 * sw.n_cases
-    assert a == b
+    assert len(a) == 2 * sw.n_cases and a.keys() == b.keys()
+    # (Both sides must import the same source: Dask's workers are fresh processes, the
+    # pool's are forked from this one.)
+    diff = {run: [k for k in a[run] if a[run][k] != b[run].get(k)] for run in a}
+    assert not any(diff.values()), diff
 
 
 def test_an_interrupted_sweep_resumes_running_only_the_missing_runs(tmp_path):
