@@ -135,3 +135,46 @@ def test_probe_is_bounded_and_limits_hold():
     assert np.abs(log.tau_c).max() <= 5.0 + 1e-9
     held = log.tau_c[::10]
     assert np.all(np.abs(np.diff(held)) / 0.1 <= 5.0 + 1e-6)
+
+
+# -- identification by probing (issue 6 must-show, measured in docs/drivers.md) ----------
+
+_PERCEIVING = dict(lk_delay=0.2, lk_lag=0.1, lk_threshold_ey=0.02, lk_threshold_rate=0.02)
+
+
+def _probed(mult, probe=0.2, keep_lane=False):
+    eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
+    sc = load_scenario("paper")
+    d = dataclasses.replace(sc.driver, J=eq[0] - 0.05, b=eq[1] - 0.5, k=eq[2], **_PERCEIVING)
+    extra = {}
+    if keep_lane:
+        d, extra = dataclasses.replace(d, maneuver="keep-lane"), {"targets": ()}
+    sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=probe, **extra)
+    s = summarize(run_scenario(sc))
+    return eq, s, np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
+
+
+def test_probe_identifies_a_driver_35_percent_off_in_the_paper_case():
+    eq, s, est = _probed([0.65, 0.65, 0.65])
+    assert np.all(np.abs(est / eq - 1.0) < 0.10), est
+    assert not s["collision"] and s["limit_violations"] == 0
+
+
+def test_probe_on_straight_driving_identifies_and_is_not_an_intervention():
+    eq, s, est = _probed([1.4, 1.4, 1.4], keep_lane=True)
+    assert np.all(np.abs(est / eq - 1.0) < 0.10), est
+    assert s["intervention_start_s"] is None  # the 0.2 Nm probe is not counted
+
+
+def test_without_probe_identify_keeps_the_prior_in_the_paper_case():
+    # Learning from the intervention is confounded by the yielding driver: not done.
+    _, s, est = _probed([1.4, 1.4, 1.4], probe=0.0)
+    assert est.tolist() == [0.5, 2.5, 6.25]
+
+
+def test_probe_scenario_key_is_validated():
+    d = scenario_to_dict(dataclasses.replace(load_scenario("paper"), identify=True, probe=0.2))
+    assert d["controller"]["probe"] == 0.2 and scenario_from_dict(d).probe == 0.2
+    d["controller"]["probe"] = 0.3
+    with pytest.raises(ScenarioError, match="controller.probe"):
+        scenario_from_dict(d, "x.toml")

@@ -231,3 +231,29 @@ def test_bounds_and_helpers():
     sp = est.as_steering(SteeringParams(ratio=15.0))
     assert (sp.J_eq, sp.b_eq, sp.k_eq, sp.ratio) == (0.7, 3.0, 8.0, 15.0)
     assert dataclasses.is_dataclass(p)
+
+
+def test_probe_method_settings_are_validated():
+    p = IdentificationParams.probing(amplitude=0.2)
+    assert p.method == "probe" and p.probe_frequency_2 > 0 and p.tau_c_max == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="method"):
+        IdentificationParams(method="magic")
+    with pytest.raises(ValueError, match="probe_frequency_2"):
+        IdentificationParams(method="probe", probe_frequency_2=0.0)
+
+
+def test_probe_method_on_synthetic_data_with_an_uncorrelated_intent():
+    # Column + arms driven by the probe alone, the driver's intent a slow sine that has
+    # nothing to do with the probe: the two-tone demodulation recovers J, b, k.
+    truth = CASES["mixed +40/-30/+35%"]
+    params = IdentificationParams.probing(amplitude=0.2)
+    probe = SteeringIdentifier(params).probe_torque
+    # Wheel-angle noise 0.2 mrad: the probe moves the wheel by ~5 mrad, and the residual
+    # gate counts noise as driver activity (with the default 2 mrad it keeps the prior).
+    data = simulate(truth, torque=probe, T=20.0, noise=(2e-4, 1e-3),
+                    intent=lambda t: (0.02 * math.sin(0.5 * t), 0.01 * math.cos(0.5 * t)))
+    ident, history = run(data, params, trace=True)
+    assert ident.estimate.confident and ident.blocks >= params.blocks_min
+    assert np.all(np.abs(rel_err(ident.estimate, truth)) < 0.10)
+    values = np.array([[e.J_eq, e.b_eq, e.k_eq] for e in history])
+    assert np.all(values >= params.lower - 1e-12) and np.all(values <= params.upper + 1e-12)

@@ -94,7 +94,8 @@ def summarize(log: RunLog) -> dict:
     min_distance_m : smallest distance between the EV's and any TV's rectangle [m]
         (oriented rectangles: the EV turned by e_psi, TVs road-aligned); None without TVs
     max_ey_m, min_ey_m : extremes of the EV's lateral offset [m]
-    intervention_start_s : first time |tau_c| > 0.05 Nm [s]; None if never
+    intervention_start_s : first time |tau_c| > 0.05 Nm (plus the amplitude of an
+        identification probe, meta ``probe_nm``) [s]; None if never
     max_abs_torque_nm : max |tau_c| [Nm]
     max_abs_torque_rate_nm_s : max |change of tau_c between consecutive held moves| / Ts
         [Nm/s] (the rate of (13d); since issue 5 the monitor ramps tau_c at the plant step)
@@ -144,7 +145,9 @@ def summarize(log: RunLog) -> dict:
         min_dist = float(dmin.min())
         box_time = float(np.count_nonzero(in_box[:-1]) * dt)
 
-    act = np.flatnonzero(np.abs(tau) > INTERVENTION_NM)
+    # An identification probe (at most 0.2 Nm, meta probe_nm) is not an intervention.
+    thr = INTERVENTION_NM + float(log.meta.get("probe_nm", 0.0) or 0.0)
+    act = np.flatnonzero(np.abs(tau) > thr)
     step = max(1, int(round(mpc.Ts / dt))) if dt > 0 else 1
     held = tau[::step]
     rate = float(np.max(np.abs(np.diff(held))) / mpc.Ts) if held.size > 1 else 0.0
@@ -182,7 +185,7 @@ def summarize(log: RunLog) -> dict:
     }
     # Safety and comfort measures (issue 4), defined in .measures.
     out.update(lateral_iso(t, vx, log.column("vy"), log.column("r")))
-    out.update(torque_measures(log, mpc, dt, INTERVENTION_NM))
+    out.update(torque_measures(log, mpc, dt, thr))
     out.update(lane_measures(log, vp, road, safety, act))
     out.update(adaptation(log))
     out.update(safety_counts(log))

@@ -22,11 +22,12 @@ def _null(mpc: MPCParams = MPCParams(), **_ignored) -> NullController:
     return NullController(mpc)
 
 
-def _angle(identify: bool = False, prediction: str = "paper", **kw) -> AngleMPC:
+def _angle(identify: bool = False, prediction: str = "paper", probe: float = 0.0,
+           **kw) -> AngleMPC:
     # The angle MPC has no column model (7) in its OCP, so the torque MPC's adaptations
     # (online identification, intent prediction) do not apply; accepted so that one
     # scenario can be run with every kind.
-    del identify, prediction
+    del identify, prediction, probe
     return AngleMPC(**kw)
 
 
@@ -50,8 +51,8 @@ def make_controller(kind: str, **params) -> Controller:
         convergence), ``"none"`` (NullController, no assistance) or ``"angle-mpc"``
         (AngleMPC: steering-angle MPC plus a low-level torque loop, the baseline).
     **params : keyword arguments of :class:`TorqueMPC` (``vehicle``, ``mpc``, ...); the
-        null controller uses only ``mpc``; the angle MPC ignores ``identify`` and
-        ``prediction`` and takes ``angle`` (:class:`AngleMPCParams`) besides.
+        null controller uses only ``mpc``; the angle MPC ignores ``identify``,
+        ``prediction`` and ``probe`` and takes ``angle`` (:class:`AngleMPCParams`) besides.
 
     Raises
     ------

@@ -101,6 +101,9 @@ __all__ = [
     "equivalent_from_plant",
 ]
 
+METHODS = ("rls", "probe")
+"""Identification methods of :class:`IdentificationParams` ``method``."""
+
 MAX_PROBE_AMPLITUDE = 0.2
 """Largest probing torque allowed [Nm] (issue 6: at most 0.2 Nm, off by default)."""
 
@@ -192,10 +195,30 @@ class IdentificationParams:
     max_gap: float = 0.1
     """A gap between measurements longer than this [s] (or a non-increasing time)
     restarts the filters [s]."""
+    method: str = "rls"
+    """``"rls"``: the regression (7') on state-variable-filtered signals, learning while
+    ``tau_c_min <= |tau_c|``; ``"probe"``: the frequency response at the probe's two tones
+    (see "Probe method" in the module docstring), learning only from the probe."""
+    block_time: float = 2.5
+    """``"probe"``: length of one demodulation block [s] (a whole number of periods of
+    both tones: 2.5 s is 2 and 4 periods of 0.8 and 1.6 Hz)."""
+    residual_max: float = 0.1
+    """``"probe"``: a block is used only if the wheel motion its fit (tones plus a
+    quadratic drift) leaves unexplained has an RMS of at most this fraction of the first
+    tone's amplitude [-]: the driver did something else during the block."""
+    blocks_min: int = 3
+    """``"probe"``: ``confident`` after this many usable blocks [-]."""
+    block_forgetting: float = 0.9
+    """``"probe"``: weight of the earlier blocks' sums, per new usable block [-]."""
 
     def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"IdentificationParams.method = {self.method!r}: expected one "
+                             f"of {', '.join(METHODS)}")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if f.name == "method":
+                continue
             if not math.isfinite(v):
                 raise ValueError(f"IdentificationParams.{f.name} = {v!r}: expected a finite number")
         if self.tau_c_max != 0.0 and not self.tau_c_max >= self.tau_c_min:
@@ -220,6 +243,24 @@ class IdentificationParams:
         if self.probe_amplitude > MAX_PROBE_AMPLITUDE:
             raise ValueError(f"IdentificationParams.probe_amplitude = {self.probe_amplitude!r}:"
                              f" expected at most {MAX_PROBE_AMPLITUDE} Nm")
+        if self.method == "probe":
+            if self.probe_frequency_2 <= 0.0 or self.probe_frequency_2 == self.probe_frequency:
+                raise ValueError("IdentificationParams.probe_frequency_2 = "
+                                 f"{self.probe_frequency_2!r}: the probe method needs a "
+                                 "second tone, at another frequency")
+            if not (self.block_time * min(self.probe_frequency, self.probe_frequency_2) >= 1.0
+                    and self.block_time <= 60.0):
+                raise ValueError(f"IdentificationParams.block_time = {self.block_time!r}: "
+                                 "expected at least one period of the lower tone and at most 60 s")
+            if not 0.0 < self.residual_max:
+                raise ValueError(f"IdentificationParams.residual_max = {self.residual_max!r}:"
+                                 " expected a positive value")
+            if not (isinstance(self.blocks_min, int) and self.blocks_min >= 1):
+                raise ValueError(f"IdentificationParams.blocks_min = {self.blocks_min!r}: "
+                                 "expected an integer >= 1")
+            if not 0.0 < self.block_forgetting <= 1.0:
+                raise ValueError("IdentificationParams.block_forgetting = "
+                                 f"{self.block_forgetting!r}: expected 0 < value <= 1")
         if 0.0 < self.highpass_time <= 2.0 * self.filter_time:
             raise ValueError(f"IdentificationParams.highpass_time = {self.highpass_time!r}: "
                              "expected 0 (off) or well above filter_time")
@@ -243,6 +284,19 @@ class IdentificationParams:
     def from_steering(cls, p: SteeringParams, **kw) -> IdentificationParams:
         """Settings with the prior taken from the controller's :class:`SteeringParams`."""
         return cls(J_eq_prior=p.J_eq, b_eq_prior=p.b_eq, k_eq_prior=p.k_eq, **kw)
+
+    @classmethod
+    def probing(cls, p: SteeringParams = SteeringParams(), amplitude: float = 0.2,
+                **kw) -> IdentificationParams:
+        """The closed-loop configuration: the ``"probe"`` method with a two-tone probe of
+        ``amplitude`` [Nm] (0: no probe, so nothing is learned and the prior is kept) at
+        0.8 and 1.6 Hz, learning only while ``|tau_c|`` stays within the probe (no
+        intervention) and 2 s after an intervention. Prior from ``p``; ``kw`` override."""
+        base = dict(method="probe", probe_amplitude=amplitude, probe_frequency=0.8,
+                    probe_frequency_2=1.6, tau_c_min=0.0, tau_c_max=amplitude + 0.05,
+                    quiet_time=2.0)
+        base.update(kw)
+        return cls.from_steering(p, **base)
 
 
 @dataclass(frozen=True)
@@ -330,6 +384,84 @@ class _StateVariableFilter:
         return self.c0 @ self.x, self.c1 @ self.x
 
 
+class _ProbeResponse:
+    """Frequency response of (7') at the probe's two tones, from blocks of measurements.
+
+    In each block, ``th`` (interval mean, paired with the ``tau_c`` held over the
+    interval) and ``tau_c`` are fitted by least squares on ``cos/sin`` of both tones plus
+    a quadratic drift in the block's time. The phasors give ``Z(jw) = TAU / TH``, which
+    (7') says is ``k_eq - J_eq w^2 + j b_eq w`` (the driver's intent, uncorrelated with
+    the probe, is left in the drift and the residual). A block whose residual is large
+    is dropped; usable blocks are summed (``sum TAU TH*`` over ``sum |TH|^2`` per tone,
+    earlier blocks weighted down by ``block_forgetting``).
+    """
+
+    def __init__(self, params: IdentificationParams) -> None:
+        self.p = params
+        self.w = 2.0 * math.pi * np.array([params.probe_frequency, params.probe_frequency_2])
+        self.reset()
+
+    def reset(self) -> None:
+        self.S_tt = np.zeros(2)
+        self.S_at = np.zeros(2, dtype=complex)
+        self.n_blocks = 0
+        self.fits: list[np.ndarray] = []  # per usable block's running fit, newest last
+        self.abort()
+
+    def abort(self) -> None:
+        """Drop the block in progress (the gate closed)."""
+        self._t0: float | None = None
+        self._A = np.zeros((7, 7))
+        self._b = np.zeros((7, 2))
+        self._yy = 0.0
+        self._n = 0
+
+    def add(self, t_mid: float, theta: float, tau_c: float) -> np.ndarray | None:
+        """One sample at interval midpoint ``t_mid`` [s]; the running fit ``[J, b, k]``
+        when this sample completed a usable block, else None."""
+        if self._t0 is None:
+            self._t0 = t_mid
+        tau = t_mid - self._t0
+        wt = self.w * t_mid
+        phi = np.array([math.cos(wt[0]), math.sin(wt[0]), math.cos(wt[1]), math.sin(wt[1]),
+                        1.0, tau, tau * tau])
+        self._A += np.outer(phi, phi)
+        self._b += np.outer(phi, (theta, tau_c))
+        self._yy += theta * theta
+        self._n += 1
+        if tau < self.p.block_time - 1e-9:
+            return None
+        A, b, yy, n = self._A, self._b, self._yy, self._n
+        self.abort()
+        try:
+            c = np.linalg.solve(A, b)
+        except np.linalg.LinAlgError:
+            return None
+        res2 = max(yy - 2.0 * c[:, 0] @ b[:, 0] + c[:, 0] @ A @ c[:, 0], 0.0) / n
+        TH = c[[0, 2], 0] - 1j * c[[1, 3], 0]
+        TA = c[[0, 2], 1] - 1j * c[[1, 3], 1]
+        if not (abs(TH[0]) > 0.0 and math.sqrt(res2) <= self.p.residual_max * abs(TH[0])):
+            return None  # no probe response, or the driver moved the wheel meanwhile
+        lam = self.p.block_forgetting
+        self.S_tt = lam * self.S_tt + np.abs(TH) ** 2
+        self.S_at = lam * self.S_at + TA * np.conj(TH)
+        self.n_blocks += 1
+        fit = self.fit()
+        self.fits = (self.fits + [fit])[-self.p.blocks_min:]
+        return fit
+
+    def fit(self) -> np.ndarray:
+        """``[J_eq, b_eq, k_eq]`` from ``Z(jw) = k - J w^2 + j b w`` at both tones, least
+        squares weighted by ``1 / |Z|`` (relative errors) [kg m^2, Nm s/rad, Nm/rad]."""
+        Z = self.S_at / self.S_tt
+        rows, rhs = [], []
+        for w, z in zip(self.w, Z, strict=True):
+            s = 1.0 / abs(z)
+            rows += [[-w * w * s, 0.0, s], [0.0, w * s, 0.0]]
+            rhs += [z.real * s, z.imag * s]
+        return np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+
+
 class SteeringIdentifier:
     """Recursive identification of J_eq, b_eq, k_eq of (7) from EPS measurements.
 
@@ -373,6 +505,7 @@ class SteeringIdentifier:
         self._loud_until = -math.inf
         self._n = 0
         self._confident = False
+        self._probe = _ProbeResponse(self.params) if self.params.method == "probe" else None
 
     # -- measurements ---------------------------------------------------------------------
 
@@ -427,6 +560,10 @@ class SteeringIdentifier:
         loud = p.tau_c_max > 0.0 and abs(tau_c) > p.tau_c_max
         if loud:
             self._loud_until = t + p.quiet_time
+        if self._probe is not None:
+            self._update_probe(t, dt, held, tau_c, loud, speed)
+            self._smooth(dt)
+            return
         if (
             t >= self._learn_from
             and t > self._loud_until
@@ -444,6 +581,28 @@ class SteeringIdentifier:
         else:
             self._was_learning = False
         self._smooth(dt)
+
+    def _update_probe(self, t: float, dt: float, held: np.ndarray, tau_c: float, loud: bool,
+                      speed: float | None) -> None:
+        """The probe method's step: gate, demodulate, and adopt a confident fit."""
+        p = self.params
+        if not (p.probe_amplitude > 0.0 and t >= self._learn_from and t > self._loud_until
+                and not loud and (speed is None or speed >= p.speed_min)):
+            self._probe.abort()  # blocks are contiguous stretches of probe-only data
+            return
+        self._n += 1
+        fit = self._probe.add(t - 0.5 * dt, float(held[0]), tau_c)
+        if fit is None:
+            return
+        self._p = np.append(fit / self._prior, 0.0)[: self._np]
+        fits = np.array(self._probe.fits)
+        # Confident after blocks_min usable blocks whose running fits agree within 10 %:
+        # one block's fit can still carry a driver's correction the residual test missed.
+        spread = (fits.max(axis=0) - fits.min(axis=0)) / self._prior
+        self._confident = (self._probe.n_blocks >= p.blocks_min and np.all(np.isfinite(fit))
+                           and bool(np.all(spread <= 0.1)))
+        if self._confident:
+            self._target = np.clip(fit, p.lower, p.upper)
 
     def _marginalise_offset(self) -> None:
         R = self._Rd
@@ -503,6 +662,11 @@ class SteeringIdentifier:
     def driver_offset(self) -> float:
         """Steady driver torque d of (7') in the last intervention [Nm] (0 if not estimated)."""
         return float(self._p[3] * self._scale[3]) if self._np == 4 else 0.0
+
+    @property
+    def blocks(self) -> int:
+        """``"probe"`` method: usable demodulation blocks so far [-] (0 for ``"rls"``)."""
+        return 0 if self._probe is None else self._probe.n_blocks
 
     @property
     def information(self) -> float:

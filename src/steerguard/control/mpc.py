@@ -57,6 +57,10 @@ PREDICTIONS = ("paper", "intent")
 """Prediction models: the paper's (7) with no driver torque, or (7) with the driver's
 estimated torque ``w_i`` (intent-aware)."""
 
+PROBE_PAUSE_NM = 0.05
+"""The identification probe pauses while the plan holds a corrective torque above this
+[Nm] (the intervention is not disturbed, and its data are not used anyway)."""
+
 W_MAX = 9.0
 """Largest driver torque the prediction credits [Nm]: UN R171 lets a driver override with
 50 N at the rim, about 9 Nm at a 185 mm radius (NOTES); an estimate beyond it is a fault."""
@@ -275,6 +279,10 @@ class TorqueMPC:
     identification : settings of the identifier; default the paper's values as the prior
         (``steering``) with :class:`IdentificationParams`' defaults.
     intent : settings of the intent estimator.
+    probe : amplitude of the two-tone probing torque for identification [Nm], at most
+        0.2; 0 (default): no probe. Used only with ``identify`` and the default
+        ``identification`` (:meth:`IdentificationParams.probing`); the probe pauses while
+        the plan holds any corrective torque.
 
     Notes
     -----
@@ -298,6 +306,7 @@ class TorqueMPC:
         prediction: str = "paper",
         identification: IdentificationParams | None = None,
         intent: IntentParams = IntentParams(),
+        probe: float = 0.0,
     ) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"solver = {solver!r}: expected one of {', '.join(SOLVERS)}")
@@ -305,7 +314,10 @@ class TorqueMPC:
             raise ValueError(f"prediction = {prediction!r}: expected one of "
                              f"{', '.join(PREDICTIONS)}")
         self.identify, self.prediction = bool(identify), prediction
-        self.identification = (IdentificationParams.from_steering(steering)
+        # Default: learn from the probe only (none with probe = 0, so the prior is kept).
+        # Learning from interventions is confounded by a driver who yields (docs/drivers.md)
+        # and is available only by passing identification= explicitly.
+        self.identification = (IdentificationParams.probing(steering, amplitude=probe)
                                if identification is None else identification)
         self._identifier = SteeringIdentifier(self.identification) if identify else None
         self.probe_nm = self.identification.probe_amplitude if identify else 0.0
@@ -481,6 +493,8 @@ class TorqueMPC:
         # moves, not planned: the OCP's u_{-1} is its own last move, without the probe. The
         # final guard then holds the sum to the limits (13c), (13d).
         probe = self._probe(float(obs.t))
+        if np.any(np.abs(self._plan[:N]) > PROBE_PAUSE_NM):
+            probe = np.zeros(m)  # an intervention is planned or under way: do not probe
         p = self.ocp.pack(zeta0, u_prev - self._last_probe, obs.kappa, b.ey_min[1:],
                           b.ey_max[1:], model, w)
 
@@ -502,6 +516,8 @@ class TorqueMPC:
 
         if not failure:
             w = res.w
+            if np.any(np.abs(w[:N]) > PROBE_PAUSE_NM):
+                probe = np.zeros(m)
             plan_x = res.plan_x
             if plan_x is None:
                 plan_x = np.asarray(self.ocp.rollout(zeta0, w[:N], p[NX + 1:NX + 1 + N],

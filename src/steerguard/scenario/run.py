@@ -30,7 +30,8 @@ def build_controller(scenario: Scenario, kind: str | None = None):
     from ..control import make_controller  # lazily: loading a scenario needs no CasADi OCP
 
     adapt = {} if kind == "none" else {"identify": scenario.identify,
-                                       "prediction": scenario.prediction}
+                                       "prediction": scenario.prediction,
+                                       "probe": scenario.probe}
     if kind != "none":  # fault injection: solves made to fail at faults.solver_fail_rate
         adapt["fail_hook"] = scenario.faults.solver_hook()
     ctrl = make_controller(kind, vehicle=scenario.vehicle, steering=scenario.steering,

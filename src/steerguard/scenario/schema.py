@@ -30,6 +30,7 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     kind = "rti"               # "rti", "exact", "none" or "angle-mpc" (baseline)
     identify = false           # identify J_eq, b_eq, k_eq online (issue 6)
     prediction = "paper"       # "paper" (the paper's (7)) or "intent" (driver torque carried)
+    probe = 0.0                # Nm, 0..0.2: two-tone identification probe (with identify)
     # parameter overrides, each a table mapping to the dataclass's fields:
     [vehicle] [steering] [idm] [mpc] [safety] [plant]
     [monitor]                  # MonitorParams of the EPS-side safety monitor (control.guard)
@@ -129,6 +130,9 @@ class Scenario:
     """Whether the controller identifies J_eq, b_eq, k_eq online ([controller] identify)."""
     prediction: str = "paper"
     """Prediction model: "paper" or "intent" ([controller] prediction)."""
+    probe: float = 0.0
+    """Amplitude of the identification probe [Nm], 0 to 0.2 ([controller] probe; used with
+    ``identify``; 0: off)."""
     road: RoadParams = field(default_factory=RoadParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     steering: SteeringParams = field(default_factory=SteeringParams)
@@ -160,6 +164,9 @@ class Scenario:
         if self.prediction not in PREDICTIONS:
             raise ScenarioError(f"{src}: controller.prediction = {self.prediction!r}: expected "
                                 f"one of {PREDICTIONS}")
+        if not (math.isfinite(self.probe) and 0.0 <= self.probe <= 0.2):
+            raise ScenarioError(f"{src}: controller.probe = {self.probe!r}: expected a torque "
+                                "from 0 to 0.2 Nm")
         lo, hi = -self.road.lanes_right, self.road.lanes_left
         for i, t in enumerate(self.targets):
             if not has_lane(self.road, t.lane):
@@ -278,18 +285,20 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
                     for i, t in enumerate(raw_targets))
 
     ctl = d.get("controller", {})
-    ctl_keys = {"kind", "identify", "prediction"}
+    ctl_keys = {"kind", "identify", "prediction", "probe"}
     if not isinstance(ctl, dict) or set(ctl) - ctl_keys:
         bad = sorted(set(ctl) - ctl_keys)[0] if isinstance(ctl, dict) else ""
         raise ScenarioError(f"{src}: controller{'.' + bad if bad else ''}: unknown key; "
-                            "expected a table with kind, identify, prediction")
+                            "expected a table with kind, identify, prediction, probe")
     kind = _coerce(src, "controller.kind", ctl.get("kind", "rti"), str)
     identify = _coerce(src, "controller.identify", ctl.get("identify", False), bool)
     prediction = _coerce(src, "controller.prediction", ctl.get("prediction", "paper"), str)
+    probe = _coerce(src, "controller.probe", ctl.get("probe", 0.0), float)
 
     params = {sec: _build(cls, d.get(sec, {}), src, sec) for sec, cls in _PARAM_SECTIONS}
     return Scenario(name=name, duration=duration, ego_speed=speed, driver=driver,
                     targets=targets, controller=kind, identify=identify, prediction=prediction,
+                    probe=probe,
                     description=description, source=src,
                     **params)
 
@@ -309,6 +318,8 @@ def scenario_to_dict(sc: Scenario) -> dict:
     out["targets"] = [_table(t) for t in sc.targets]
     out["controller"] = {"kind": sc.controller, "identify": sc.identify,
                          "prediction": sc.prediction}
+    if sc.probe:  # written only when on, so older files round-trip unchanged
+        out["controller"]["probe"] = sc.probe
     for sec, _ in _PARAM_SECTIONS:
         out[sec] = _table(getattr(sc, sec))
     return out

@@ -25,6 +25,25 @@ controller's model: J_dr = J_eq - J_s, b_dr = b_eq - b_s, k_dr = k_eq, so the pl
 model (7) when th_d = 0. ``J``, ``b``, ``k`` set them directly (a driver population: the
 plant's equivalent values are then J_s + J, b_s + b, k, away from the controller's model).
 
+Lane keeping
+    A second-order loop on e_y (:meth:`Driver.lane_keeping`) acting on what the driver
+    *perceived*: e_y and its rate delayed by ``lk_delay`` and passed through a first-order
+    neuromuscular lag ``lk_lag``. Human steering has an effective time delay of about
+    0.1-0.3 s and a neuromuscular lag of about 0.1 s (McRuer and Jex 1967, "A review of
+    quasi-linear pilot models", IEEE Trans. HFE-8; McRuer et al. 1977, "New results in
+    driver steering control models", Human Factors 19): a driver does not answer a
+    lateral motion of the car within the same 10 ms step, nor at several Hz. Without
+    them (``lk_delay = lk_lag = 0``) the simulated driver reacts at once to the car's
+    lateral velocity, which made him answer a 0.2 Nm identification probe coherently.
+    Perception thresholds (``lk_threshold_ey``, ``lk_threshold_rate``, dead bands on the
+    perceived e_y and e_y'): drivers leave small lateral errors alone and correct
+    intermittently (Boer 1999, satisficing; Markkula et al. 2018, intermittent control);
+    the values we use (2 cm, 2 cm/s) are ours, far below a lane's width and above the
+    sub-centimetre motion a 0.2 Nm probe causes. All four default to 0 (the driver the
+    paper case was reproduced with): with 0.2 s, 0.1 s, 2 cm, 2 cm/s the yielding driver
+    recovers later and the paper case's EV enters the TV's box for 0.26 s (measured), so
+    they are opt-in, used by the identification runs (docs/drivers.md).
+
 Co-contraction
     Drivers stiffen their arms by co-contracting their muscles when they feel a torque on
     the wheel (Pick and Cole 2007, 2008; Abbink et al. 2011). With ``cocontraction`` c
@@ -35,6 +54,7 @@ Co-contraction
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
 from dataclasses import dataclass
@@ -92,6 +112,20 @@ class DriverParams:
     """Natural frequency of the lane-keeping loop on e_y [rad/s]."""
     lk_damping: float = 0.9
     """Damping ratio of the lane-keeping loop [-]."""
+    lk_delay: float = 0.0
+    """Perception-reaction delay of the lane-keeping loop [s]: he steers on the e_y and
+    lateral velocity he saw this long ago (McRuer's effective time delay, 0.1-0.3 s in
+    compensatory tracking, e.g. 0.2; see "Lane keeping" in the module docstring). 0 (default):
+    none, the paper-case reproduction's driver."""
+    lk_lag: float = 0.0
+    """Time constant of the neuromuscular lag of the lane-keeping loop [s] (first order on
+    what he perceives; McRuer's T_N, about 0.1 s). 0 (default): none."""
+    lk_threshold_ey: float = 0.0
+    """Smallest lateral offset change he perceives [m]: a dead band on the perceived e_y
+    around the lane centre he steers to (see "Lane keeping"). 0: none."""
+    lk_threshold_rate: float = 0.0
+    """Smallest lateral velocity he perceives [m/s]: a dead band on the perceived e_y'.
+    0: none."""
     align_comp: float = 1.0
     """Share of the aligning torque the driver compensates [-] (1: the model's assumption
     tau_d,str = tau_r)."""
@@ -117,7 +151,9 @@ class DriverParams:
         _check(self, "maneuver", self.maneuver in MANEUVERS, f"one of {MANEUVERS}")
         _check(self, "direction", self.direction in DIRECTIONS, f"one of {DIRECTIONS}")
         _check(self, "behaviour", self.behaviour in BEHAVIOURS, f"one of {BEHAVIOURS}")
-        _nonnegative(self, "start", "threshold", "reaction_time", "blend_time", "align_comp")
+        _nonnegative(self, "start", "threshold", "reaction_time", "blend_time", "align_comp",
+                     "lk_delay", "lk_lag", "lk_threshold_ey", "lk_threshold_rate")
+        _check(self, "lk_delay", self.lk_delay <= 1.0, "a delay of at most 1 s")
         _positive(self, "duration", "stiff_gain", "stiff_damping", "lk_bandwidth",
                   "lk_damping")
         _nonnegative(self, "cocontraction", "resist_torque")
@@ -158,6 +194,11 @@ def arm_impedance(dp: DriverParams, steering: SteeringParams, pp: PlantParams) -
     b = b if dp.b is None else dp.b
     J = steering.J_eq - pp.J_s if dp.J is None else dp.J
     return ArmImpedance(k=k, b=b, J=J, comp=dp.align_comp)
+
+
+def _dead_band(v: float, width: float) -> float:
+    """``v`` less ``width`` toward zero, 0 within +-``width`` (continuous)."""
+    return math.copysign(max(abs(v) - width, 0.0), v) if width > 0.0 else v
 
 
 class Driver:
@@ -204,6 +245,8 @@ class Driver:
         self._last = None
         self._felt = 0.0
         self.max_stiffness = None if self.relaxed_arm is None else self.relaxed_arm.k
+        self._seen: collections.deque | None = None  # (e_y, e_y') he saw, oldest first
+        self._perceived: np.ndarray | None = None  # the same through the lag
 
     @property
     def cocontracts(self) -> bool:
@@ -237,6 +280,29 @@ class Driver:
         e_dot = x[X.VX] * math.sin(x[X.EPSI]) + x[X.VY] * math.cos(x[X.EPSI])  # (1e)
         return self.theta_ff - self._g * (self._w2 * e + self._2zw * e_dot)
 
+    def _perceive(self, x: np.ndarray, dt: float) -> np.ndarray:
+        """``[e_y, e_y']`` [m, m/s] as the driver perceives them now: ``lk_delay`` old,
+        through the ``lk_lag`` lag (see "Lane keeping" in the module docstring)."""
+        p = self.params
+        now = np.array([x[X.EY], x[X.VX] * math.sin(x[X.EPSI])
+                        + x[X.VY] * math.cos(x[X.EPSI])])  # (1e)
+        if self._seen is None:
+            n = int(round(p.lk_delay / dt)) if dt > 0 else 0
+            self._seen = collections.deque([now] * (n + 1), maxlen=n + 1)
+            self._perceived = now
+        self._seen.append(now)
+        seen = self._seen[0]
+        a = 1.0 if p.lk_lag <= 0.0 else 1.0 - math.exp(-dt / p.lk_lag)
+        self._perceived = self._perceived + a * (seen - self._perceived)
+        return self._perceived
+
+    def _lane_keeping_perceived(self, lane: int) -> float:
+        """:meth:`lane_keeping` on the perceived e_y and e_y' [rad]."""
+        p = self.params
+        e = _dead_band(self._perceived[0] - lane * self.road.lane_width, p.lk_threshold_ey)
+        e_dot = _dead_band(self._perceived[1], p.lk_threshold_rate)
+        return self.theta_ff - self._g * (self._w2 * e + self._2zw * e_dot)
+
     def sine(self, t: float) -> float:
         """The open-loop lane-change intent at time ``t`` [s], added to theta_ff [rad]."""
         p = self.params
@@ -256,6 +322,7 @@ class Driver:
         dt : step [s] (for the rate, a backward difference)
         """
         p = self.params
+        self._perceive(x, dt)  # every step: what he sees now, he acts on after the delay
         if p.resist_torque > 0.0:
             self._resist(t, tau_c, dt)
         if p.maneuver == "lane-change" and self.blend_from is None:
@@ -274,10 +341,10 @@ class Driver:
         if self.blend_from is None:  # manoeuvre not started or running
             th_d = self.theta_ff + self.sine(t)
             if t < p.start:
-                th_d = self.lane_keeping(x, 0)
+                th_d = self._lane_keeping_perceived(0)
         else:
             w = 1.0 if p.blend_time <= 0 else min(1.0, (t - self.blend_from) / p.blend_time)
-            th_lk = self.lane_keeping(x, self.target_lane)
+            th_lk = self._lane_keeping_perceived(self.target_lane)
             th_d = th_lk if w >= 1.0 else w * th_lk + (1 - w) * (self.theta_ff + self.sine(t))
         rate = 0.0 if self._last is None else (th_d - self._last) / dt
         self._last = th_d
