@@ -260,6 +260,9 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         # What an online-estimating controller ended with (None for others), and its
         # per-solve model; see TorqueMPC.identified and .history.
         "identified": getattr(ctrl, "identified", None),
+        # The MPC's prediction model ("paper" or "intent"; None for others): a scenario
+        # setting that is not in "params" (sweep variants may set it).
+        "prediction": getattr(ctrl, "prediction", None),
         # Amplitude of an identification probe the controller added [Nm] (0: none); the
         # summary does not count it as an intervention.
         "probe_nm": float(getattr(ctrl, "probe_nm", 0.0) or 0.0),
