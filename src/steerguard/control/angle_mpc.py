@@ -63,7 +63,6 @@ moves are its first ``T_mpc / Ts`` entries. ``plan_x`` is the 8-state layout of
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -85,7 +84,8 @@ from ..params import (
 )
 from ..state import NX, NXI, Command, Observation, StepInfo, X
 from .constraints import lateral_bounds
-from .mpc import _quiet_stdout, _Result, _shift
+from .fallback import WarmPlan, attempt_solve, guard_moves, ramp_to_zero
+from .rti import CondensedRTI
 
 __all__ = ["AngleMPCParams", "AngleMPC"]
 
@@ -127,20 +127,16 @@ class AngleMPCParams:
                "an integer >= 1")
 
 
-class _AngleRTI:
-    """One Gauss-Newton RTI step on the condensed angle problem, qpOASES, one CasADi call.
+class _AngleRTI(CondensedRTI):
+    """One Gauss-Newton RTI step on the condensed angle problem (:mod:`.rti`).
 
     ``w = [v_0..v_{N-1}, eps]``; ``p = [xi_0 (6), delta_drv, v_{-1}, kappa (N), ey_min_1..N,
-    ey_max_1..N]``.
+    ey_max_1..N]``; ``plan_x`` of a solve is xi only.
     """
 
     def __init__(self, vehicle: VehicleParams, mpc: MPCParams, ap: AngleMPCParams,
                  sqp_steps: int = 1) -> None:
-        if sqp_steps < 1:
-            raise ValueError(f"sqp_steps = {sqp_steps!r}: expected an integer >= 1")
-        N, Ts, m = mpc.N, mpc.Ts, mpc.moves_per_solve
-        self.N, self.sqp_steps = N, int(sqp_steps)
-        nw = N + 1
+        N, Ts = mpc.N, mpc.Ts
         self.n_p = NXI + 2 + 3 * N
 
         # Condensed rollout (13b) with the angle as input, SX.
@@ -156,60 +152,33 @@ class _AngleRTI:
         self.rollout = ca.Function("angle_rollout", [xi0, d_drv, V, kap], [XI])
         lin = ca.Function("angle_ey_lin", [V, xi0, d_drv, kap], [ey, ca.jacobian(ey, V)])
 
-        # Constant Hessian (13a): 2 (Q I + R D^T D), 1e-6 on the slack (see mpc._RTISolver).
-        D = np.eye(N) - np.eye(N, k=-1)
-        H = np.zeros((nw, nw))
-        H[:N, :N] = 2.0 * (ap.Q * np.eye(N) + ap.R * D.T @ D)
-        H[N, N] = 1e-6
-        H = ca.DM(H)
-        Jsym = ca.MX.sym("J", lin.sparsity_out(1))
-        one = ca.MX.ones(N, 1)
-        A_expr = ca.vertcat(
-            ca.horzcat(ca.MX(ca.DM(D)), ca.MX(N, 1)),  # (13d)
-            ca.horzcat(Jsym, one),  # (13e) lower, linearised
-            ca.horzcat(-Jsym, one),  # (13e) upper, linearised
-        )
-        A_fn = ca.Function("A", [Jsym], [A_expr])
-        with _quiet_stdout():
-            qp = ca.conic("angle_qp", "qpoases", {"h": H.sparsity(), "a": A_expr.sparsity()},
-                          {"printLevel": "none", "error_on_fail": True, "sparse": False})
-
-        w_prev = ca.MX.sym("w_prev", nw)
-        p = ca.MX.sym("p", self.n_p)
-        xi = p[:NXI]
-        dd = p[NXI]
-        v_prev = p[NXI + 1]
         k0 = NXI + 2
-        kappa, lb, ub = p[k0:k0 + N], p[k0 + N:k0 + 2 * N], p[k0 + 2 * N:k0 + 3 * N]
-        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))  # shift (SPEC 9)
-        w = ca.vertcat(U, 0.0)
-        e0 = ca.DM.zeros(N)
-        e0[0] = 1.0
-        gvec = ca.vertcat(-2.0 * ap.R * v_prev * e0, ap.M)  # linear part of (13a)
+
+        def args(p):  # xi_0, delta_drv, kappa
+            return p[:NXI], p[NXI], p[k0:k0 + N]
+
+        def cost(w, p):  # (13a) in angle
+            Vw, v_prev = w[:N], p[NXI + 1]
+            return (ap.Q * ca.sumsqr(Vw) + ap.R * ca.sumsqr(Vw - ca.vertcat(v_prev, Vw[:-1]))
+                    + ap.M * w[N])
+
+        def rollout(w, p):
+            xi, dd, kappa = args(p)
+            return self.rollout(xi, dd, w[:N], kappa)
+
         rate = ap.ddelta_max * Ts
-        lbx = np.append(np.full(N, -ap.dv_max), 0.0)  # (13c), eps >= 0
-        ubx = np.append(np.full(N, ap.dv_max), np.inf)
-        inf = ca.DM.inf(N)
-        for _ in range(self.sqp_steps):
-            ey_bar, J = lin(w[:N], xi, dd, kappa)
-            c = ey_bar - ca.mtimes(J, w[:N])  # ey(V) ~ c + J V
-            sol = qp(h=H, g=gvec, a=A_fn(J),
-                     lba=ca.vertcat(-rate + v_prev * e0, lb - c, c - ub),  # (13d), (13e)
-                     uba=ca.vertcat(rate + v_prev * e0, inf, inf),
-                     lbx=lbx, ubx=ubx, x0=w)
-            w = sol["x"]
-        Vw = w[:N]
-        cost = (ap.Q * ca.sumsqr(Vw) + ap.R * ca.sumsqr(Vw - ca.vertcat(v_prev, Vw[:-1]))
-                + ap.M * w[N])  # (13a)
-        XIo = self.rollout(xi, dd, Vw, kappa)
-        self._fn = ca.Function("angle_rti_step", [w_prev, p],
-                               [ca.vertcat(w, cost, ca.vec(XIo))])
-        self._nw = nw
         z = np.zeros(self.n_p)
         z[X.VX] = 10.0
         z[k0 + N:k0 + 2 * N], z[k0 + 2 * N:] = -1.0, 1.0
-        with _quiet_stdout():  # warm-up: the QP memory (and its banner) now
-            self._fn(np.zeros(nw), z)
+        super().__init__(
+            "angle_rti", N=N, moves_per_solve=mpc.moves_per_solve, n_p=self.n_p,
+            Q=ap.Q, R=ap.R, M=ap.M, du_min=-rate, du_max=rate,  # (13d) in angle
+            lbw=np.append(np.full(N, -ap.dv_max), 0.0),  # (13c) in angle, eps >= 0
+            ubw=np.append(np.full(N, ap.dv_max), np.inf),
+            linearisation=lin, args=args, u_prev=lambda p: p[NXI + 1],
+            bounds=lambda p: (p[k0 + N:k0 + 2 * N], p[k0 + 2 * N:k0 + 3 * N]),
+            cost=cost, rollout=rollout, n_state=NXI, warmup_p=z, sqp_steps=sqp_steps,
+        )
 
     def pack(self, xi0, delta_drv: float, v_prev: float, kappa, ey_min, ey_max) -> np.ndarray:
         """Parameter vector from its parts (see the class docstring)."""
@@ -223,13 +192,6 @@ class _AngleRTI:
         out[k0 + N:k0 + 2 * N] = ey_min
         out[k0 + 2 * N:] = ey_max
         return out
-
-    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
-        """One RTI step from the previous (unshifted) plan ``w_prev``; plan_x is xi only."""
-        out = np.asarray(self._fn(w_prev, p)).ravel()
-        nw = self._nw
-        return _Result(out[:nw], float(out[nw]), self.sqp_steps, True, "",
-                       out[nw + 1:].reshape(self.N + 1, NXI))
 
 
 class AngleMPC:
@@ -272,32 +234,14 @@ class AngleMPC:
         self.safety, self.road, self.idm, self.angle = safety, road, idm, angle
         self.fail_hook = fail_hook
         self._solver = _AngleRTI(vehicle, mpc, angle, sqp_steps)
+        self._plan = WarmPlan(mpc.N, mpc.moves_per_solve)  # [v_0..v_{N-1}, eps] [rad, m]
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan, the warm start and the last move (a new run)."""
-        self._plan = np.zeros(self.mpc.N + 1)  # [v_0..v_{N-1}, eps] [rad, m]
-        self._remaining = 0
+        self._plan.clear()
         self._last_move = 0.0
-
-    # -- final guard (13c), (13d) --------------------------------------------------------
-
-    def _guard(self, moves: np.ndarray, u_prev: float) -> np.ndarray:
-        """Each torque within the rate limit of the one before, then within the torque
-        limits (the absolute limit wins); NaN becomes the previous move."""
-        mp = self.mpc
-        out = np.empty(len(moves))
-        prev = u_prev
-        for k, u in enumerate(moves):
-            u = prev if not math.isfinite(u) else u
-            u = min(max(u, prev + mp.dtau_min * mp.Ts), prev + mp.dtau_max * mp.Ts)  # (13d)
-            u = min(max(u, mp.tau_min), mp.tau_max)  # (13c)
-            out[k] = prev = u
-        return out
-
-    def _ramp(self, u_prev: float, n: int) -> np.ndarray:
-        """``n`` torques toward zero as fast as the rate limit allows."""
-        return self._guard(np.zeros(n), u_prev)
+        self._solver.reset()  # a fresh QP memory, so that runs are bit-identical
 
     # -- the low-level torque loop -------------------------------------------------------
 
@@ -315,7 +259,7 @@ class AngleMPC:
             tau = ap.Kp * (ref - th) + ap.Kd * (ref_dot - thd)
             if ap.one_sided and tau * direction < 0.0:
                 tau = 0.0
-            tau = self._guard(np.array([tau]), prev)[0]
+            tau = guard_moves(np.array([tau]), prev, mp)[0]
             out[k] = prev = tau
             ref_prev = ref
             for _ in range(ap.substeps):  # (7), the arms around the driver's angle
@@ -344,8 +288,8 @@ class AngleMPC:
         N, m = mp.N, mp.moves_per_solve
         u_prev = obs.tau_applied if math.isfinite(obs.tau_applied) else self._last_move
         if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
-            self._plan, self._remaining = np.zeros(N + 1), 0
-            return self._finish(self._ramp(u_prev, m), u_prev,
+            self._plan.clear()
+            return self._finish(ramp_to_zero(u_prev, m, mp), u_prev,
                                 StepInfo("inactive", message="assistance switched off"))
 
         zeta0 = np.asarray(obs.state, dtype=float)
@@ -363,38 +307,22 @@ class AngleMPC:
                               b.ey_max[1:])
         kappa = p[NXI + 2:NXI + 2 + N]
 
-        t0 = time.perf_counter()
-        try:
-            res = self._solver.solve(p, self._plan)
-        except RuntimeError as exc:  # CasADi raises on a failed QP / evaluation error
-            res = _Result(np.full(N + 1, np.nan), math.nan, 0, False,
-                          f"solver error: {str(exc).strip().splitlines()[-1]}")
-        solve_ms = 1e3 * (time.perf_counter() - t0)
-
-        failure = ""
-        if not res.ok:
-            failure = res.message or "solver failed"
-        elif not np.all(np.isfinite(res.w)):
-            failure = "non-finite solver output"
-        elif self.fail_hook is not None and self.fail_hook():
-            failure = "fault injected by fail_hook"
+        res, solve_ms, failure = attempt_solve(self._solver.solve, p, self._plan.w,
+                                               self.fail_hook)
 
         if not failure:
-            self._plan, self._remaining = res.w.copy(), N
+            self._plan.accept(res.w)
             V, xi_plan, status = res.w[:N], res.plan_x, "ok"
             kw = dict(iterations=res.iterations, cost=res.cost, slack=float(res.w[N]),
                       message=res.message)
         else:
-            self._remaining -= m
-            if self._remaining < m:
-                self._plan, self._remaining = np.zeros(N + 1), 0
+            if not self._plan.fall_back():
                 info = StepInfo(
                     "fallback-ramp", iterations=res.iterations, slack=math.nan,
                     solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max,
                     message=f"{failure}; no previous plan left, ramping to zero torque")
-                return self._finish(self._ramp(u_prev, m), u_prev, info)
-            self._plan = _shift(self._plan, m, N)
-            V = self._plan[:N].copy()
+                return self._finish(ramp_to_zero(u_prev, m, mp), u_prev, info)
+            V = self._plan.w[:N].copy()
             xi_plan = np.asarray(self._solver.rollout(zeta0[:NXI], delta_drv, V, kappa)).T
             status = "fallback-shift"
             kw = dict(iterations=res.iterations, slack=math.nan,
@@ -405,7 +333,7 @@ class AngleMPC:
             plan_u = self._torque_loop(theta_ref, theta, theta_dot, theta_drv, u_prev,
                                        math.copysign(1.0, V[0]))
         else:  # the plan does not correct the driver now: no torque
-            plan_u = self._ramp(u_prev, N)
+            plan_u = ramp_to_zero(u_prev, N, mp)
         plan_x = np.empty((N + 1, NX))
         plan_x[:, :NXI] = xi_plan
         plan_x[0, X.THETA:] = theta, theta_dot
@@ -416,6 +344,6 @@ class AngleMPC:
         return self._finish(plan_u[:m], u_prev, info)
 
     def _finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
-        moves = self._guard(moves, u_prev)  # whatever came before, the limits hold
+        moves = guard_moves(moves, u_prev, self.mpc)  # whatever came before, the limits hold
         self._last_move = float(moves[-1])
         return Command(moves=moves, dt=self.mpc.Ts, info=info)

@@ -22,14 +22,8 @@ controller feeds them its observations (every T_mpc) itself.
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import math
-import os
-import sys
-import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -44,9 +38,11 @@ from ..params import (
 )
 from ..state import NX, Command, Observation, StepInfo, X
 from .constraints import lateral_bounds
+from .fallback import SolveResult, WarmPlan, attempt_solve, guard_moves, ramp_to_zero, shift_plan
 from .identification import IdentificationParams, SteeringEstimate, SteeringIdentifier
 from .intent import IntentEstimator, IntentParams
 from .ocp import CondensedOCP, build_ocp
+from .rti import CondensedRTI
 
 __all__ = ["TorqueMPC", "SOLVERS", "PREDICTIONS"]
 
@@ -66,144 +62,43 @@ W_MAX = 9.0
 50 N at the rim, about 9 Nm at a 185 mm radius (NOTES); an estimate beyond it is a fault."""
 
 
-@dataclass
-class _Result:
-    w: np.ndarray
-    cost: float
-    iterations: int
-    ok: bool
-    message: str
-    plan_x: np.ndarray | None = None
+def _rti_solver(ocp: CondensedOCP, sqp_steps: int = 1) -> CondensedRTI:
+    """Gauss-Newton RTI on the condensed problem (13), qpOASES, one CasADi call per solve."""
+    mpc, N, Ts = ocp.mpc, ocp.N, ocp.Ts
 
+    # Linearisation of the lateral offsets, in SX (fast to evaluate).
+    Us = ca.SX.sym("U", N)
+    z0s = ca.SX.sym("zeta0", NX)
+    ks = ca.SX.sym("kappa", N)
+    ms = ca.SX.sym("model", N + 3)  # J_eq, b_eq, k_eq, w_0..w_{N-1}
+    ey = ocp.ey_of_u(Us, z0s, ks, ms)
+    lin = ca.Function("ey_lin", [Us, z0s, ks, ms], [ey, ca.jacobian(ey, Us)])
+    cost_fn = ca.Function("cost", [ocp.w, ocp.p], [ocp.cost])
 
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence C-level stdout: qpOASES prints its copyright banner whenever a problem
-    object is created, whatever ``printLevel`` says (CasADi creates one at construction
-    and one on the first call of an enclosing Function)."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), fd)
-            try:
-                yield
-            finally:
-                libc.fflush(None)
-                os.dup2(saved, fd)
-    finally:
-        os.close(saved)
+    # p = [zeta_0, u_{-1}, kappa, ey_min, ey_max, model] (see .ocp)
+    def zeta0(p):
+        return p[:NX]
 
+    def kappa(p):
+        return p[NX + 1:NX + 1 + N]
 
-def _shift(w: np.ndarray, n: int, N: int) -> np.ndarray:
-    """Drop the first ``n`` torques of the plan ``w = [U, eps]``, repeat the last one."""
-    U = w[:N]
-    return np.concatenate([U[n:], np.repeat(U[-1], n), w[N:]])
+    def model(p):
+        return p[ocp.model_slice]
 
-
-class _RTISolver:
-    """Gauss-Newton RTI on the condensed problem, qpOASES, one CasADi call per solve."""
-
-    def __init__(self, ocp: CondensedOCP, sqp_steps: int = 1) -> None:
-        if sqp_steps < 1:
-            raise ValueError(f"sqp_steps = {sqp_steps!r}: expected an integer >= 1")
-        self.ocp = ocp
-        self.sqp_steps = int(sqp_steps)
-        mpc, N, Ts = ocp.mpc, ocp.N, ocp.Ts
-        m = mpc.moves_per_solve
-        nw = N + 1
-
-        # Linearisation of the lateral offsets, in SX (fast to evaluate).
-        Us = ca.SX.sym("U", N)
-        z0s = ca.SX.sym("zeta0", NX)
-        ks = ca.SX.sym("kappa", N)
-        ms = ca.SX.sym("model", N + 3)  # J_eq, b_eq, k_eq, w_0..w_{N-1}
-        ey = ocp.ey_of_u(Us, z0s, ks, ms)
-        lin = ca.Function("ey_lin", [Us, z0s, ks, ms], [ey, ca.jacobian(ey, Us)])
-        ey_sp, J_sp = lin.sparsity_out(0), lin.sparsity_out(1)
-        del ey_sp
-        cost_fn = ca.Function("cost", [ocp.w, ocp.p], [ocp.cost])
-
-        # Constant Hessian of (13a): 2 (Q I + R D^T D) on the torques, 1e-6 on the slack
-        # (without it the slack has no curvature; NOTES: some QP solvers then go wrong).
-        D = np.eye(N) - np.eye(N, k=-1)
-        H = np.zeros((nw, nw))
-        H[:N, :N] = 2.0 * (mpc.Q * np.eye(N) + mpc.R * D.T @ D)
-        H[N, N] = 1e-6
-        H = ca.DM(H)
-
-        # Constraint matrix: rate rows (exact, linear) and the two soft-bound blocks.
-        Jsym = ca.MX.sym("J", J_sp)
-        one = ca.MX.ones(N, 1)
-        A_expr = ca.vertcat(
-            ca.horzcat(ca.MX(ca.DM(D)), ca.MX(N, 1)),  # (13d)
-            ca.horzcat(Jsym, one),  # (13e) lower, linearised
-            ca.horzcat(-Jsym, one),  # (13e) upper, linearised
-        )
-        A_fn = ca.Function("A", [Jsym], [A_expr])
-        with _quiet_stdout():
-            qp = ca.conic(
-                "rti_qp", "qpoases",
-                {"h": H.sparsity(), "a": A_expr.sparsity()},
-                {"printLevel": "none", "error_on_fail": True, "sparse": False},
-            )
-
-        w_prev = ca.MX.sym("w_prev", nw)
-        p = ca.MX.sym("p", ocp.n_p)
-        zeta0 = p[:NX]
-        u_prev = p[NX]
-        kappa = p[NX + 1:NX + 1 + N]
-        lb = p[NX + 1 + N:NX + 1 + 2 * N]
-        ub = p[NX + 1 + 2 * N:NX + 1 + 3 * N]
-        model = p[ocp.model_slice]
-
-        # Shift the previous plan by the moves applied since (SPEC section 9).
-        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))
-        w = ca.vertcat(U, 0.0)
-        e0 = ca.DM.zeros(N)
-        e0[0] = 1.0
-        gvec = ca.vertcat(-2.0 * mpc.R * u_prev * e0, mpc.M)  # linear part of (13a)
-        lba_rate = mpc.dtau_min * Ts + u_prev * e0  # (13d), u_0 - u_{-1} >= dtau_min Ts
-        uba_rate = mpc.dtau_max * Ts + u_prev * e0
-        inf = ca.DM.inf(N)
-        for _ in range(self.sqp_steps):
-            ey_bar, J = lin(w[:N], zeta0, kappa, model)
-            c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
-            sol = qp(
-                h=H, g=gvec, a=A_fn(J),
-                lba=ca.vertcat(lba_rate, lb - c, c - ub),  # (13e) linearised
-                uba=ca.vertcat(uba_rate, inf, inf),
-                lbx=ocp.lbw, ubx=ocp.ubw, x0=w,
-            )
-            w = sol["x"]
-        Xs = ocp.rollout(zeta0, w[:N], kappa, model)
-        # One output vector [w, cost, vec(X)]: each output costs microseconds of conversion.
-        self._fn = ca.Function(
-            "rti_step", [w_prev, p], [ca.vertcat(w, cost_fn(w, p), ca.vec(Xs))],
-            ["w_prev", "p"], ["out"],
-        )
-        self._nw = nw
-        # Warm-up call: allocates the QP memory (and its banner) now, not in the first solve.
-        z = np.zeros(NX)
-        z[X.VX] = 10.0
-        with _quiet_stdout():
-            self._fn(np.zeros(nw), ocp.pack(z, 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0)))
-
-    def reset(self) -> None:
-        """Nothing to forget here (qpOASES hot starts from its own memory)."""
-
-    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
-        """One RTI step from the previous (unshifted) plan ``w_prev``."""
-        out = np.asarray(self._fn(w_prev, p)).ravel()
-        nw = self._nw
-        return _Result(out[:nw], float(out[nw]), self.sqp_steps, True, "",
-                       out[nw + 1:].reshape(self.ocp.N + 1, NX))
+    z = np.zeros(NX)
+    z[X.VX] = 10.0
+    return CondensedRTI(
+        "rti", N=N, moves_per_solve=mpc.moves_per_solve, n_p=ocp.n_p,
+        Q=mpc.Q, R=mpc.R, M=mpc.M, du_min=mpc.dtau_min * Ts, du_max=mpc.dtau_max * Ts,
+        lbw=ocp.lbw, ubw=ocp.ubw, linearisation=lin,
+        args=lambda p: (zeta0(p), kappa(p), model(p)),
+        u_prev=lambda p: p[NX],
+        bounds=lambda p: (p[NX + 1 + N:NX + 1 + 2 * N], p[NX + 1 + 2 * N:NX + 1 + 3 * N]),
+        cost=cost_fn,
+        rollout=lambda w, p: ocp.rollout(zeta0(p), w[:N], kappa(p), model(p)),
+        n_state=NX, warmup_p=ocp.pack(z, 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0)),
+        sqp_steps=sqp_steps,
+    )
 
 
 class _ExactSolver:
@@ -235,16 +130,16 @@ class _ExactSolver:
         self._lam_x = np.zeros(self.ocp.N + 1)
         self._lam_g = np.zeros(self.ocp.g.numel())
 
-    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> _Result:
+    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> SolveResult:
         """Solve to convergence from the shifted plan and the last duals."""
         ocp = self.ocp
-        x0 = _shift(w_prev, ocp.mpc.moves_per_solve, ocp.N)
+        x0 = shift_plan(w_prev, ocp.mpc.moves_per_solve, ocp.N)
         x0[:ocp.N] = np.clip(x0[:ocp.N], ocp.lbw[:ocp.N], ocp.ubw[:ocp.N])
         N, m = ocp.N, ocp.mpc.moves_per_solve
         # Duals shifted like the primal: each block of g has one row per prediction step.
         lam_g = self._lam_g.reshape(3, N)
         lam_g = np.concatenate([lam_g[:, m:], np.repeat(lam_g[:, -1:], m, axis=1)], axis=1)
-        lam_x = _shift(self._lam_x, m, N)
+        lam_x = shift_plan(self._lam_x, m, N)
         sol = self._nlp(
             x0=x0, p=p, lbx=ocp.lbw, ubx=ocp.ubw, lbg=ocp.lbg, ubg=ocp.ubg,
             lam_x0=lam_x, lam_g0=lam_g.ravel(),
@@ -255,7 +150,7 @@ class _ExactSolver:
         if ok:
             self._lam_x = np.asarray(sol["lam_x"]).ravel()
             self._lam_g = np.asarray(sol["lam_g"]).ravel()
-        return _Result(w, float(sol["f"]), int(st.get("iter_count", 0)), ok,
+        return SolveResult(w, float(sol["f"]), int(st.get("iter_count", 0)), ok,
                        "" if ok else str(st.get("return_status", "failed")))
 
 
@@ -328,17 +223,16 @@ class TorqueMPC:
         self.solver = solver
         self.fail_hook = fail_hook
         self.ocp = build_ocp(vehicle, steering, mpc)
-        self._solver = _RTISolver(self.ocp, sqp_steps) if solver == "rti" else _ExactSolver(
+        self._solver = _rti_solver(self.ocp, sqp_steps) if solver == "rti" else _ExactSolver(
             self.ocp)
+        self._plan = WarmPlan(mpc.N, mpc.moves_per_solve)
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan, the warm start and the last move (a new run)."""
-        N = self.mpc.N
-        self._plan = np.zeros(N + 1)
-        self._remaining = 0  # real (not padded) moves left in self._plan
+        self._plan.clear()
         self._last_move = 0.0
-        self._solver.reset()
+        self._solver.reset()  # RTI: a fresh QP memory, so that runs are bit-identical
         reset_hook = getattr(self.fail_hook, "reset", None)
         if reset_hook is not None:  # a seeded fault injector restarts its sequence per run
             reset_hook()
@@ -427,32 +321,8 @@ class TorqueMPC:
 
     # -- helpers -------------------------------------------------------------------------
 
-    def _guard(self, moves: np.ndarray, u_prev: float) -> np.ndarray:
-        """Final guard: each move within the rate limit of the one before, then within the
-        torque limits (the absolute limit wins); NaN becomes the previous move."""
-        mp = self.mpc
-        out = np.empty(len(moves))
-        prev = u_prev
-        for k, u in enumerate(moves):
-            u = prev if not math.isfinite(u) else u
-            u = min(max(u, prev + mp.dtau_min * mp.Ts), prev + mp.dtau_max * mp.Ts)  # (13d)
-            u = min(max(u, mp.tau_min), mp.tau_max)  # (13c)
-            out[k] = prev = u
-        return out
-
-    def _ramp(self, u_prev: float) -> np.ndarray:
-        """Moves toward zero torque as fast as the rate limit (13d) allows."""
-        mp = self.mpc
-        out = np.empty(mp.moves_per_solve)
-        prev = u_prev
-        for k in range(mp.moves_per_solve):
-            prev = max(prev + mp.dtau_min * mp.Ts, 0.0) if prev > 0 else min(
-                prev + mp.dtau_max * mp.Ts, 0.0)
-            out[k] = prev
-        return out
-
     def _finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
-        moves = self._guard(moves, u_prev)
+        moves = guard_moves(moves, u_prev, self.mpc)  # whatever came before, the limits hold
         self._last_move = float(moves[-1])
         return Command(moves=moves, dt=self.mpc.Ts, info=info)
 
@@ -477,10 +347,9 @@ class TorqueMPC:
         N, m = mp.N, mp.moves_per_solve
         u_prev = obs.tau_applied if math.isfinite(obs.tau_applied) else self._last_move
         if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
-            self._plan = np.zeros(N + 1)
-            self._remaining = 0
+            self._plan.clear()
             self._last_probe = 0.0
-            return self._finish(self._ramp(u_prev), u_prev,
+            return self._finish(ramp_to_zero(u_prev, m, mp), u_prev,
                                 StepInfo("inactive", message="assistance switched off"))
 
         zeta0 = np.asarray(obs.state, dtype=float)
@@ -493,27 +362,13 @@ class TorqueMPC:
         # moves, not planned: the OCP's u_{-1} is its own last move, without the probe. The
         # final guard then holds the sum to the limits (13c), (13d).
         probe = self._probe(float(obs.t))
-        if np.any(np.abs(self._plan[:N]) > PROBE_PAUSE_NM):
+        if np.any(np.abs(self._plan.w[:N]) > PROBE_PAUSE_NM):
             probe = np.zeros(m)  # an intervention is planned or under way: do not probe
         p = self.ocp.pack(zeta0, u_prev - self._last_probe, obs.kappa, b.ey_min[1:],
                           b.ey_max[1:], model, w)
 
-        t0 = time.perf_counter()
-        try:
-            res = self._solver.solve(p, self._plan)
-        except RuntimeError as exc:  # CasADi raises on a failed QP / evaluation error
-            res = _Result(np.full(N + 1, np.nan), math.nan, 0, False,
-                          f"solver error: {str(exc).strip().splitlines()[-1]}")
-        solve_ms = 1e3 * (time.perf_counter() - t0)
-
-        failure = ""
-        if not res.ok:
-            failure = res.message or "solver failed"
-        elif not np.all(np.isfinite(res.w)):
-            failure = "non-finite solver output"
-        elif self.fail_hook is not None and self.fail_hook():
-            failure = "fault injected by fail_hook"
-
+        res, solve_ms, failure = attempt_solve(self._solver.solve, p, self._plan.w,
+                                               self.fail_hook)
         if not failure:
             w = res.w
             if np.any(np.abs(w[:N]) > PROBE_PAUSE_NM):
@@ -522,7 +377,7 @@ class TorqueMPC:
             if plan_x is None:
                 plan_x = np.asarray(self.ocp.rollout(zeta0, w[:N], p[NX + 1:NX + 1 + N],
                                                      p[self.ocp.model_slice])).T
-            self._plan, self._remaining = w.copy(), N
+            self._plan.accept(w)
             info = StepInfo(
                 "ok", iterations=res.iterations, cost=res.cost, slack=float(w[N]),
                 solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max, plan_u=w[:N].copy(),
@@ -532,10 +387,8 @@ class TorqueMPC:
             return self._finish(w[:m] + probe, u_prev, info)
 
         # Fallback: the previous plan shifted by the moves applied since, while it lasts.
-        self._remaining -= m
-        if self._remaining >= m:
-            self._plan = _shift(self._plan, m, N)
-            plan_u = self._plan[:N].copy()
+        if self._plan.fall_back():
+            plan_u = self._plan.w[:N].copy()
             plan_x = np.asarray(self.ocp.rollout(zeta0, plan_u, p[NX + 1:NX + 1 + N],
                                                  p[self.ocp.model_slice])).T
             info = StepInfo(
@@ -545,12 +398,10 @@ class TorqueMPC:
             )
             self._last_probe = float(probe[-1])
             return self._finish(plan_u[:m] + probe, u_prev, info)
-        self._plan = np.zeros(N + 1)
-        self._remaining = 0
         self._last_probe = 0.0
         info = StepInfo(
             "fallback-ramp", iterations=res.iterations, slack=float("nan"), solve_ms=solve_ms,
             ey_min=b.ey_min, ey_max=b.ey_max,
             message=f"{failure}; no previous plan left, ramping to zero torque",
         )
-        return self._finish(self._ramp(u_prev), u_prev, info)
+        return self._finish(ramp_to_zero(u_prev, m, mp), u_prev, info)

@@ -1,0 +1,150 @@
+"""What every MPC of this package does around its solver: the solve attempt, the plan it
+falls back on, and the final clip to the torque and rate limits (SPEC section 9).
+
+One place for both :class:`~steerguard.control.mpc.TorqueMPC` and
+:class:`~steerguard.control.angle_mpc.AngleMPC`, so that a fallback or a limit cannot
+differ between the controllers a comparison puts side by side.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import MPCParams
+
+__all__ = ["SolveResult", "WarmPlan", "attempt_solve", "guard_moves", "ramp_to_zero",
+           "shift_plan"]
+
+
+@dataclass
+class SolveResult:
+    """What a solver returns for one solve.
+
+    Attributes
+    ----------
+    w : decision vector ``[u_0..u_{N-1}, eps]`` (input unit, slack [m]).
+    cost : value of (13a) at ``w`` [-].
+    iterations : SQP / interior-point iterations [-].
+    ok : whether the solver reports success.
+    message : the solver's word on a failure ("" when ok).
+    plan_x : predicted states along ``w``, one row per step (None: not computed).
+    """
+
+    w: np.ndarray
+    cost: float
+    iterations: int
+    ok: bool
+    message: str
+    plan_x: np.ndarray | None = None
+
+
+def shift_plan(w: np.ndarray, n: int, N: int) -> np.ndarray:
+    """Drop the first ``n`` inputs of the plan ``w = [U, eps]`` (``U`` of length ``N``),
+    repeat the last one; the slack is kept (the warm-start shift of SPEC section 9)."""
+    U = w[:N]
+    return np.concatenate([U[n:], np.repeat(U[-1], n), w[N:]])
+
+
+def guard_moves(moves: np.ndarray, u_prev: float, mpc: MPCParams) -> np.ndarray:
+    """Final guard: each torque within the rate limit of the one before, then within the
+    torque limits (the absolute limit wins); NaN becomes the previous move.
+
+    Parameters
+    ----------
+    moves : torques to apply, one per ``mpc.Ts`` [Nm].
+    u_prev : torque applied before the first move [Nm].
+    mpc : the torque and rate limits and ``Ts``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The moves within (13c) and (13d) [Nm].
+    """
+    out = np.empty(len(moves))
+    prev = u_prev
+    for k, u in enumerate(moves):
+        u = prev if not math.isfinite(u) else u
+        u = min(max(u, prev + mpc.dtau_min * mpc.Ts), prev + mpc.dtau_max * mpc.Ts)  # (13d)
+        u = min(max(u, mpc.tau_min), mpc.tau_max)  # (13c)
+        out[k] = prev = u
+    return out
+
+
+def ramp_to_zero(u_prev: float, n: int, mpc: MPCParams) -> np.ndarray:
+    """``n`` torques toward zero as fast as the rate limit (13d) allows [Nm]."""
+    return guard_moves(np.zeros(n), u_prev, mpc)
+
+
+def attempt_solve(solve: Callable[[np.ndarray, np.ndarray], SolveResult], p: np.ndarray,
+                  plan: np.ndarray, fail_hook: Callable[[], bool] | None
+                  ) -> tuple[SolveResult, float, str]:
+    """Call ``solve(p, plan)``, time it, and say whether its output may be used.
+
+    Parameters
+    ----------
+    solve : the solver's ``solve(p, w_prev)``.
+    p : OCP parameter vector.
+    plan : the previous (unshifted) plan, the warm start.
+    fail_hook : optional fault injector; when it returns True the output is discarded.
+
+    Returns
+    -------
+    result : the solver's result (a failed one when it raised).
+    solve_ms : wall time of the solve [ms].
+    failure : why the output may not be used; "" when it may.
+    """
+    n = len(plan)
+    t0 = time.perf_counter()
+    try:
+        res = solve(p, plan)
+    except RuntimeError as exc:  # CasADi raises on a failed QP / evaluation error
+        res = SolveResult(np.full(n, np.nan), math.nan, 0, False,
+                          f"solver error: {str(exc).strip().splitlines()[-1]}")
+    solve_ms = 1e3 * (time.perf_counter() - t0)
+    failure = ""
+    if not res.ok:
+        failure = res.message or "solver failed"
+    elif not np.all(np.isfinite(res.w)):
+        failure = "non-finite solver output"
+    elif fail_hook is not None and fail_hook():
+        failure = "fault injected by fail_hook"
+    return res, solve_ms, failure
+
+
+class WarmPlan:
+    """The last accepted plan ``w = [u_0..u_{N-1}, eps]``: the next solve's warm start and
+    the fallback while it lasts (SPEC section 9).
+
+    Parameters
+    ----------
+    N : horizon [steps].
+    moves_per_solve : moves applied per solve, T_mpc / Ts [-].
+    """
+
+    def __init__(self, N: int, moves_per_solve: int) -> None:
+        self.N, self.m = N, moves_per_solve
+        self.clear()
+
+    def clear(self) -> None:
+        """No plan: zeros, nothing left to fall back on."""
+        self.w = np.zeros(self.N + 1)
+        self.remaining = 0  # real (not padded) moves left in self.w
+
+    def accept(self, w: np.ndarray) -> None:
+        """A solver's usable output becomes the plan."""
+        self.w, self.remaining = w.copy(), self.N
+
+    def fall_back(self) -> bool:
+        """A solve failed: shift the plan by the moves applied since. True when it still
+        holds a whole solve's worth of real moves; otherwise it is cleared (False)."""
+        self.remaining -= self.m
+        if self.remaining >= self.m:
+            self.w = shift_plan(self.w, self.m, self.N)
+            return True
+        self.clear()
+        return False

@@ -1,0 +1,205 @@
+"""Real-time iteration on a condensed, single-shooting MPC (SPEC section 9), qpOASES.
+
+Both MPCs of this package (:class:`~steerguard.control.mpc.TorqueMPC`'s ``"rti"`` and
+:class:`~steerguard.control.angle_mpc.AngleMPC`) solve the same shape of problem, in
+``w = [u_0..u_{N-1}, eps]``::
+
+    min  sum_i Q u_i^2 + R (u_i - u_{i-1})^2 + M eps                         (13a)
+    s.t. lbw <= w <= ubw                                                     (13c), eps >= 0
+         du_min <= u_i - u_{i-1} <= du_max                                   (13d)
+         ey_min,i+1 - eps <= ey_i+1(U) <= ey_max,i+1 + eps                    (13e)
+
+with the lateral offsets ``ey(U)`` of a rollout. :class:`CondensedRTI` builds, from a
+description of ``ey(U)`` and the bounds, one CasADi ``Function`` that shifts the previous
+plan, linearises ``ey``, solves the QP (one or more Gauss-Newton steps) and rolls the
+result out, so Python is crossed once per solve. The Hessian is constant because (13a)
+is quadratic.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .fallback import SolveResult
+
+__all__ = ["CondensedRTI", "quiet_stdout"]
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """Silence C-level stdout: qpOASES prints its copyright banner whenever a problem
+    object is created, whatever ``printLevel`` says (CasADi creates one at construction
+    and one on the first call of an enclosing Function)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+            try:
+                yield
+            finally:
+                libc.fflush(None)
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
+class CondensedRTI:
+    """Gauss-Newton RTI on a condensed problem (module docstring), one CasADi call per
+    solve.
+
+    Parameters
+    ----------
+    name : name of the CasADi functions (diagnostics only).
+    N : horizon [steps].
+    moves_per_solve : moves applied between solves (the shift), T_mpc / Ts [-].
+    n_p : length of the parameter vector ``p``.
+    Q, R, M : weights of (13a): on ``u_i^2``, on ``(u_i - u_{i-1})^2``, on the slack.
+    du_min, du_max : bounds of ``u_i - u_{i-1}`` per step, (13d) (rate limit times Ts).
+    lbw, ubw : bounds of ``w``, (13c) and ``eps >= 0`` (length ``N + 1``).
+    linearisation : ``Function(U, *args) -> (ey, d ey / d U)``, SX (fast to evaluate).
+    args : ``p -> args`` of ``linearisation`` (after ``U``), MX.
+    u_prev : ``p -> u_{-1}``, MX.
+    bounds : ``p -> (ey_min_1..N, ey_max_1..N)``, MX.
+    cost : ``(w, p) -> (13a)``, MX.
+    rollout : ``(w, p) -> states``, one column per step ``0..N`` (``n_state`` rows), MX.
+    n_state : rows of ``rollout``.
+    warmup_p : a valid ``p`` for the warm-up call at construction.
+    sqp_steps : Gauss-Newton steps per solve [-], >= 1.
+
+    Notes
+    -----
+    qpOASES hot-starts each QP from its memory of the last one, so a run depends on the
+    solves before it (by ~1e-33 Nm, but not bitwise the same). :meth:`reset` therefore
+    builds the function anew when it has solved since it was built: a run after
+    ``reset()`` is then bit-identical to one with a freshly built solver.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        *,
+        N: int,
+        moves_per_solve: int,
+        n_p: int,
+        Q: float,
+        R: float,
+        M: float,
+        du_min: float,
+        du_max: float,
+        lbw: np.ndarray,
+        ubw: np.ndarray,
+        linearisation: ca.Function,
+        args: Callable[[ca.MX], Sequence[ca.MX]],
+        u_prev: Callable[[ca.MX], ca.MX],
+        bounds: Callable[[ca.MX], tuple[ca.MX, ca.MX]],
+        cost: Callable[[ca.MX, ca.MX], ca.MX],
+        rollout: Callable[[ca.MX, ca.MX], ca.MX],
+        n_state: int,
+        warmup_p: np.ndarray,
+        sqp_steps: int = 1,
+    ) -> None:
+        if sqp_steps < 1:
+            raise ValueError(f"sqp_steps = {sqp_steps!r}: expected an integer >= 1")
+        self.name, self.N, self.sqp_steps = name, int(N), int(sqp_steps)
+        self.n_state = int(n_state)
+        self._spec = dict(moves_per_solve=moves_per_solve, n_p=n_p, Q=Q, R=R, M=M,
+                          du_min=du_min, du_max=du_max, lbw=lbw, ubw=ubw,
+                          linearisation=linearisation, args=args, u_prev=u_prev,
+                          bounds=bounds, cost=cost, rollout=rollout)
+        self._warmup_p = np.asarray(warmup_p, dtype=float)
+        self._build()
+
+    def _build(self) -> None:
+        """Build the QP and the step function, and make the warm-up call."""
+        s, N = self._spec, self.N
+        m, nw = s["moves_per_solve"], N + 1
+        lin = s["linearisation"]
+
+        # Constant Hessian of (13a): 2 (Q I + R D^T D) on the inputs, 1e-6 on the slack
+        # (without it the slack has no curvature; NOTES: some QP solvers then go wrong).
+        D = np.eye(N) - np.eye(N, k=-1)
+        H = np.zeros((nw, nw))
+        H[:N, :N] = 2.0 * (s["Q"] * np.eye(N) + s["R"] * D.T @ D)
+        H[N, N] = 1e-6
+        H = ca.DM(H)
+
+        # Constraint matrix: rate rows (exact, linear) and the two soft-bound blocks.
+        Jsym = ca.MX.sym("J", lin.sparsity_out(1))
+        one = ca.MX.ones(N, 1)
+        A_expr = ca.vertcat(
+            ca.horzcat(ca.MX(ca.DM(D)), ca.MX(N, 1)),  # (13d)
+            ca.horzcat(Jsym, one),  # (13e) lower, linearised
+            ca.horzcat(-Jsym, one),  # (13e) upper, linearised
+        )
+        A_fn = ca.Function("A", [Jsym], [A_expr])
+        with quiet_stdout():
+            qp = ca.conic(
+                f"{self.name}_qp", "qpoases",
+                {"h": H.sparsity(), "a": A_expr.sparsity()},
+                {"printLevel": "none", "error_on_fail": True, "sparse": False},
+            )
+
+        w_prev = ca.MX.sym("w_prev", nw)
+        p = ca.MX.sym("p", s["n_p"])
+        args = list(s["args"](p))
+        u_prev = s["u_prev"](p)
+        lb, ub = s["bounds"](p)
+
+        # Shift the previous plan by the moves applied since (SPEC section 9).
+        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))
+        w = ca.vertcat(U, 0.0)
+        e0 = ca.DM.zeros(N)
+        e0[0] = 1.0
+        gvec = ca.vertcat(-2.0 * s["R"] * u_prev * e0, s["M"])  # linear part of (13a)
+        lba_rate = s["du_min"] + u_prev * e0  # (13d), u_0 - u_{-1} >= du_min
+        uba_rate = s["du_max"] + u_prev * e0
+        inf = ca.DM.inf(N)
+        for _ in range(self.sqp_steps):
+            ey_bar, J = lin(w[:N], *args)
+            c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
+            sol = qp(
+                h=H, g=gvec, a=A_fn(J),
+                lba=ca.vertcat(lba_rate, lb - c, c - ub),  # (13e) linearised
+                uba=ca.vertcat(uba_rate, inf, inf),
+                lbx=s["lbw"], ubx=s["ubw"], x0=w,
+            )
+            w = sol["x"]
+        Xs = s["rollout"](w, p)
+        # One output vector [w, cost, vec(X)]: each output costs microseconds of conversion.
+        self._fn = ca.Function(
+            f"{self.name}_step", [w_prev, p], [ca.vertcat(w, s["cost"](w, p), ca.vec(Xs))],
+            ["w_prev", "p"], ["out"],
+        )
+        self._nw = nw
+        # Warm-up call: allocates the QP memory (and its banner) now, not in the first solve.
+        with quiet_stdout():
+            self._fn(np.zeros(nw), self._warmup_p)
+        self._used = False
+
+    def reset(self) -> None:
+        """Forget the QP's hot-start memory (rebuild, if it has solved since it was built),
+        so that the next run is bit-identical to one with a new solver."""
+        if self._used:
+            self._build()
+
+    def solve(self, p: np.ndarray, w_prev: np.ndarray) -> SolveResult:
+        """One RTI step from the previous (unshifted) plan ``w_prev``."""
+        self._used = True
+        out = np.asarray(self._fn(w_prev, p)).ravel()
+        nw = self._nw
+        return SolveResult(out[:nw], float(out[nw]), self.sqp_steps, True, "",
+                           out[nw + 1:].reshape(self.N + 1, self.n_state))
