@@ -186,6 +186,7 @@ def test_report_is_written_with_classes_and_figures(tmp_path):
     p = write_report(tmp_path)
     text = p.read_text()
     assert "## Classes per controller" in text and "| rti |" in text
+    assert "## Controllers compared: avoidance and torque" in text
     assert (tmp_path / "distributions.png").stat().st_size > 0
     assert (tmp_path / "map-rti.png").stat().st_size > 0
     assert (tmp_path / "logs" / "case00000-rti" / "log.csv").exists()
@@ -268,3 +269,147 @@ def test_summary_has_the_new_metrics_on_the_paper_case():
     # The driver's sensor torque opposes the clockwise assistance while he steers left.
     assert a["peak_conflict_nm"] > 0.5
     assert a["start_ey_rate_m_s"] > 0 and a["start_time_to_box_s"] is not None
+
+
+# --------------------------------------------------------------------- controller variants
+
+_N12 = {"name": "rti-n12", "kind": "rti",
+        "set": {"mpc.N": 12, "controller.prediction": "intent"}}
+
+
+def test_controller_variants_parse_as_tables_and_presets():
+    from steerguard.scenario.sweep import PRESETS
+
+    sw = _sweep(controllers=["rti", _N12, "rti-intent"])
+    assert sw.controllers == ("rti", "rti-n12", "rti-intent")
+    assert sw.run_controllers == ("rti", "rti-n12", "rti-intent", "none")
+    assert [sw.kind(n) for n in sw.run_controllers] == ["rti", "rti", "rti", "none"]
+    assert sw.variant("rti-intent") == PRESETS["rti-intent"]
+    c = sw.case(1)
+    v = sw.run_scenario(c, "rti-n12")
+    assert v["mpc"]["N"] == 12 and v["controller"]["prediction"] == "intent"
+    assert v["ego"]["speed"] == c.values["ego.speed"]  # the case's own values stay
+    assert c.scenario["mpc"]["N"] == 10  # the case itself (and "none") is untouched
+    assert sw.run_scenario(c, "rti") is c.scenario
+    assert sw.run_scenario(c, "rti-intent")["safety"]["margin"] == 0.35
+    # The hash follows a variant's keys; a sweep of plain kinds keeps its old hash form.
+    other = _sweep(controllers=["rti", {**_N12, "set": {"mpc.N": 14}}, "rti-intent"])
+    assert other.content_hash() != sw.content_hash()
+    assert _sweep().content_hash() == _sweep(controllers=["rti"]).content_hash()
+
+
+@pytest.mark.parametrize("entry, words", [
+    ({"kind": "rti"}, ["controllers.1.name", "missing key"]),
+    ({"name": "x", "set": {}}, ["controllers.1.kind", "missing key"]),
+    ({"name": "x", "kind": "warp"}, ["controllers.1 (x).kind = 'warp'", "expected one of"]),
+    ({"name": "x", "kind": "none"}, ["controllers.1 (x).kind = 'none'", "unassisted twin"]),
+    ({"name": "rti", "kind": "rti"}, ["controllers.1.name = 'rti'", "kind or preset"]),
+    ({"name": "a b", "kind": "rti"}, ["controllers.1.name = 'a b'", "letters"]),
+    ({"name": "x", "kind": "rti", "colour": 1}, ["controllers.1.colour", "unknown key"]),
+    ({"name": "x", "kind": "rti", "set": {"mpc.horizon": 3}},
+     ["small.toml", "x", "mpc.horizon", "unknown"]),
+    ({"name": "x", "kind": "rti", "set": {"targets.4.gap": 3.0}},
+     ["controllers.1 (x).set.\"targets.4.gap\"", "targets.4"]),
+    ({"name": "x", "kind": "rti", "set": {"safety.margin": "wide"}},
+     ["controllers.1 (x)", "safety.margin", "expected a number"]),
+    ({"name": "x", "kind": "rti", "set": {"ego.speed": 9.5}},
+     ["controllers.1 (x).set.\"ego.speed\"", "also varied"]),
+    ({"name": "x", "kind": "rti", "set": {"controller.kind": "exact"}},
+     ["controller.kind", "variant's kind"]),
+    ({"name": "x", "kind": "rti", "set": {"mpc": {"N": 3}}}, ["set.\"mpc\"", "not a table"]),
+    ({"name": "x", "kind": "rti", "set": "intent"}, ["controllers.1 (x).set", "table"]),
+    (3, ["controllers.1 = 3", "expected a controller kind"]),
+    ("rti-fast", ["controllers.1 = 'rti-fast'", "preset"]),
+])
+def test_variant_errors_name_file_entry_and_key(entry, words):
+    with pytest.raises(SweepError) as e:
+        _sweep(controllers=["rti", entry])
+    for w in words:
+        assert w in str(e.value), str(e.value)
+
+
+def test_variant_names_must_be_unique():
+    with pytest.raises(SweepError, match=r"controllers.2 \(x\) = 'x': listed twice"):
+        _sweep(controllers=["rti", {"name": "x", "kind": "rti"},
+                            {"name": "x", "kind": "exact"}])
+    with pytest.raises(SweepError, match="controllers.1 = 'rti-intent': listed twice"):
+        _sweep(controllers=["rti-intent", "rti-intent"])
+
+
+def test_a_variants_keys_reach_its_run_and_results_carry_its_name(tmp_path):
+    import json
+
+    sw = _sweep(samples=1, controllers=["rti", _N12])
+    run_sweep(sw, tmp_path, workers=1, progress=False, keep_logs=True)
+    rows = read_results(tmp_path / "results.csv")
+    assert sorted(r["controller"] for r in rows) == ["none", "rti", "rti-n12"]
+    logs = tmp_path / "logs"
+    m = json.loads((logs / "case00000-rti-n12" / "meta.json").read_text())
+    assert m["params"]["mpc"]["N"] == 12 and m["prediction"] == "intent"
+    assert (m["controller"], m["controller_kind"]) == ("rti-n12", "rti")
+    plain = json.loads((logs / "case00000-rti" / "meta.json").read_text())
+    assert plain["params"]["mpc"]["N"] == 10 and plain["prediction"] == "paper"
+    # The twin stays plain and the classes group by the variant's name.
+    none = json.loads((logs / "case00000-none" / "meta.json").read_text())
+    assert none["params"]["mpc"]["N"] == 10 and none["prediction"] is None
+    assert {c["controller"] for c in class_rows(rows)} == {"rti", "rti-n12"}
+
+
+def test_preset_rti_intent_meets_the_paper_checks_on_the_paper_case():
+    # The preset beyond the paper must not lose the paper case (issue 3's checks).
+    from steerguard.analysis.metrics import summarize
+    from steerguard.scenario import load_scenario, run_scenario
+    from steerguard.scenario.schema import scenario_from_dict, scenario_to_dict
+    from steerguard.scenario.sweep import PRESETS
+
+    pre = PRESETS["rti-intent"]
+    sc = scenario_from_dict(pre.apply(scenario_to_dict(load_scenario("paper"))), "preset")
+    log = run_scenario(sc, pre.kind)
+    s = summarize(log)
+    assert log.meta["prediction"] == "intent"
+    assert not s["collision"] and s["max_ey_m"] <= 0.87 and not s["box_entry"]
+    assert 2.6 <= s["intervention_start_s"] <= 3.6
+    assert -4.5 <= log.tau_c.min() <= -2.5
+    assert np.all(np.abs(log.tau_c[log.t >= 7.0]) < 0.05)
+    assert s["limit_violations"] == 0
+
+
+def test_report_lists_variants_compares_controllers_and_explains_induced_cases(tmp_path):
+    import csv
+    import json
+
+    from steerguard.analysis.report import write_report
+
+    (tmp_path / "sweep.json").write_text(json.dumps({
+        "hash": "0" * 64, "name": "t", "source": "t.toml", "n_cases": 2,
+        "controllers": ["rti-x", "none"], "keys": ["ego.speed"], "report": {},
+        "variants": {"rti-x": {"kind": "rti", "set": {"safety.margin": 0.35}}}}))
+    safe = {"collision": False, "box_entry": False, "min_distance_m": 3.0,
+            "max_abs_torque_nm": 0.0, "lane_change_completed": True}
+    rows = [
+        # case 0: the unassisted EV got just ahead of the box; assisted, it turned back
+        # into the box (induced).
+        {"case": 0, "controller": "none", **safe, "box_clearance_m": 0.3,
+         "box_time_margin_s": 0.04},
+        {"case": 0, "controller": "rti-x", **safe, "box_entry": True,
+         "lane_change_completed": False, "max_abs_torque_nm": 3.0,
+         "max_box_depth_m": 0.16, "intervention_start_s": 2.8, "yield_s": 3.1,
+         "max_abs_torque_rate_nm_s": 5.0, "rate_limit_s": 0.6, "peak_conflict_nm": 2.0,
+         "torque_integral_nms": 1.5},
+        # case 1: unassisted unsafe, assisted safe (avoided).
+        {"case": 1, "controller": "none", **safe, "box_entry": True},
+        {"case": 1, "controller": "rti-x", **safe, "lane_change_completed": False,
+         "max_abs_torque_nm": 2.0, "max_abs_torque_rate_nm_s": 5.0, "rate_limit_s": 0.4,
+         "peak_conflict_nm": 1.0, "torque_integral_nms": 1.0},
+    ]
+    cols = list(dict.fromkeys(["case", "controller", "ego.speed", "error",
+                               *(k for r in rows for k in r)]))
+    with (tmp_path / "results.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, cols, lineterminator="\n")
+        w.writeheader()
+        w.writerows({**r, "ego.speed": 10.0} for r in rows)
+    text = write_report(tmp_path, figures=False).read_text()
+    assert '`rti-x`: `rti` with `safety.margin = 0.35`' in text
+    assert "| rti-x | all | 1/1 (100.0%) | 0 | 2 | 5 / 5 |" in text
+    assert "1 of 1 induced runs (1 distinct cases) are lane changes the unassisted EV " \
+           "completed" in text and "median depth 0.16 m" in text

@@ -25,7 +25,7 @@ from .sweep import (
     time_to_entry,
 )
 
-__all__ = ["write_report", "headline", "PERCENTILE_KEYS"]
+__all__ = ["write_report", "headline", "PERCENTILE_KEYS", "TORQUE_KEYS"]
 
 PERCENTILE_KEYS = (
     ("min_distance_m", "min distance [m]"),
@@ -123,7 +123,7 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
           f"{meta.get('n_cases', 0)} cases x {len(meta.get('controllers', []))} controllers "
           f"({', '.join(meta.get('controllers', []))}); {len(rows)} of {n_total} runs "
           f"finished, {len(rows) - len(ok)} raised. Varied: {', '.join(keys) or 'nothing'}.",
-          "",
+          "", *_variant_lines(meta.get("variants", {})),
           "Classes (assisted run against the same case unassisted): *unsafe* = collided or "
           "entered a TV's safety box (CoG inside the box (9), body more than 0.1 m into the "
           "TV's lane). `avoided`: unassisted unsafe, assisted safe; `not-avoided`: both "
@@ -188,6 +188,9 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
                           "max depth in box [m]"], body))
         md.append("")
 
+    md += _torque_table(ok, classes, head, group)
+    md += _induced_section(ok, classes, keys, group)
+
     md += ["## Limits", "", "Share of runs that exceeded: ISO 11270 a_y 3 m/s^2 and jerk "
            "5 m/s^3 (filtered as the standard and UN R79 ask), the torque (5 Nm) and rate "
            "(5 Nm/s) limits, and share that collided or entered a box.", ""]
@@ -232,6 +235,118 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
     path = folder / "report.md"
     path.write_text("\n".join(md))
     return path
+
+
+def _variant_lines(variants: dict) -> list[str]:
+    """One line per controller variant: its kind and the keys it sets."""
+    if not variants:
+        return []
+    out = ["Controller variants (the case's scenario with these keys set, for that "
+           "controller only):", ""]
+    for name, v in variants.items():
+        sets = ", ".join(f"`{k} = {json.dumps(x)}`" for k, x in v.get("set", {}).items())
+        out.append(f"- `{name}`: `{v.get('kind')}` with {sets or 'nothing set'}")
+    return [*out, ""]
+
+
+TORQUE_KEYS = (
+    ("max_abs_torque_rate_nm_s", "peak rate [Nm/s]"),
+    ("rate_limit_s", "at rate limit [s]"),
+    ("peak_conflict_nm", "peak conflict [Nm]"),
+    ("torque_integral_nms", "torque integral [Nm s]"),
+    ("max_abs_torque_nm", "peak torque [Nm]"),
+)
+"""Torque measures of the controller comparison (key, label), over the runs that acted."""
+
+
+def _torque_table(rows: list[dict], classes: list[dict], head: list[dict],
+                  group: str | None) -> list[str]:
+    """Controllers side by side (torque MPCs against the angle MPC): avoidance and the
+    torque's smoothness and conflict with the driver, per controller and group."""
+    twin = {r["case"]: r for r in rows if r["controller"] == "none"}
+    by = {(r["case"], r["controller"]): r for r in rows}
+    body = []
+    for h in head:
+        sel = [by[(c["case"], c["controller"])] for c in classes
+               if c["controller"] == h["controller"]
+               and (not group or twin[c["case"]].get(group) == h["group"])]
+        act = [r for r in sel if (r.get("max_abs_torque_nm") or 0.0) > ClassifyParams.action_nm]
+        cells = []
+        for key, _ in TORQUE_KEYS:
+            v = _values(act, key)
+            cells.append(f"{_num(float(np.median(v)))} / {_num(float(np.percentile(v, 95)))}"
+                         if v.size else "-")
+        body.append([h["controller"], str(h["group"]),
+                     f"{h['avoided']}/{h['need']} ({_pct(h['avoided_rate'])})",
+                     str(h["needless"]), str(len(act)), *cells])
+    if not body:
+        return []
+    return ["## Controllers compared: avoidance and torque", "",
+            "Avoided of the cases that need it, needless cases, and the torque measures over "
+            "the runs in which the assistance acted (median / 95th percentile): the peak "
+            "torque rate between held moves, the time the held moves ramped at the rate "
+            "limit, the peak driver torque against the assistance, the integral of "
+            "|tau_c|, the peak |tau_c|. `angle-mpc` plans the road-wheel angle and a "
+            "low-level loop turns it into column torque (Gray et al. 2013); the torque MPCs "
+            "plan the torque itself within its rate limit.", "",
+            _table(["controller", group or "group", "avoided / need", "needless",
+                    "runs that acted", *(lab for _, lab in TORQUE_KEYS)], body), ""]
+
+
+def _induced_section(rows: list[dict], classes: list[dict], keys: list[str],
+                     group: str | None, limit: int = 20) -> list[str]:
+    """The cases the assistance made unsafe, one row each, with what the unassisted twin
+    did (how close it came) and what the assisted run did instead."""
+    ind = [c for c in classes if c["class"] == "induced"]
+    if not ind:
+        return []
+    by = {(r["case"], r["controller"]): r for r in rows}
+    num_keys = [k for k in keys if k != group]
+    body = []
+    for c in ind[:limit]:
+        a, u = by[(c["case"], c["controller"])], by[(c["case"], "none")]
+        body.append([c["controller"], str(c["case"]), str(u.get(group)) if group else "all",
+                     *(_num(u.get(k)) for k in num_keys),
+                     _num(u.get("box_clearance_m")), _num(u.get("box_time_margin_s")),
+                     _num(u.get("min_distance_m")), str(u.get("final_lane")),
+                     _num(a.get("intervention_start_s")), _num(a.get("yield_s")),
+                     _num(a.get("max_abs_torque_nm")), _num(a.get("max_box_depth_m")),
+                     "yes" if a.get("collision") else "no", str(a.get("final_lane")),
+                     c["cause"]])
+    more = [f"({len(ind) - limit} more in classes.csv.)", ""] if len(ind) > limit else []
+    # What they are, in one sentence from the measures: a lane change that only just got
+    # ahead of the box unassisted, turned back by the assistance.
+    pairs = [(by[(c["case"], c["controller"])], by[(c["case"], "none")]) for c in ind]
+    back = [(a, u) for a, u in pairs if u.get("lane_change_completed")
+            and not a.get("lane_change_completed")]
+
+    def med(vals):
+        v = np.array([x for x in vals if isinstance(x, (int, float))], dtype=float)
+        return _num(float(np.median(v))) if v.size else "-"
+
+    what = (f"{len(back)} of {len(ind)} induced runs ({len({a['case'] for a, _ in back})} "
+            "distinct cases) are lane changes the unassisted EV completed just ahead of "
+            "the TV's box (median clearance "
+            f"{med(u.get('box_clearance_m') for _, u in back)} m, time margin "
+            f"{med(u.get('box_time_margin_s') for _, u in back)} s) and the assisted EV "
+            "abandoned: the torque turned the driver back while his body was already "
+            "entering the lane, so the box reached it there (median depth "
+            f"{med(a.get('max_box_depth_m') for a, _ in back)} m into the lane inside the "
+            f"box; {sum(bool(a.get('collision')) for a, _ in back)} collided).") if back else (
+        "None of them is a lane change the unassisted EV completed and the assisted one "
+        "abandoned.")
+    return ["## Induced cases", "", what, "",
+            "Unassisted safe, assisted unsafe. Unassisted: its smallest distance along the "
+            "road to a box while in the TV's lane [m] and time margin to it [s], the "
+            "smallest distance to the TV [m] and the lane it ended in; assisted: the "
+            "intervention's start and the driver's yield [s], peak torque [Nm], deepest "
+            "overlap with the TV's lane while inside its box [m], collision, final lane and "
+            "the failure cause.", "",
+            _table(["controller", "case", group or "group", *num_keys,
+                    "unassisted clearance [m]", "unassisted time margin [s]",
+                    "unassisted min distance [m]", "unassisted final lane", "start [s]",
+                    "yield [s]", "peak torque [Nm]", "depth in box [m]", "collided",
+                    "final lane", "cause"], body), "", *more]
 
 
 def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) -> list[Path]:

@@ -11,8 +11,13 @@ Files in the output folder ``DIR``:
     :func:`~steerguard.analysis.metrics.summarize`. Rows are appended (and flushed) as runs
     finish, so an interruption keeps them; a run of the same sweep into the same folder
     does only the missing (case, controller) pairs, ignoring a partial last line.
-``logs/case{i}-{kind}/``
+``logs/case{i}-{controller}/``
     Per-run logs, only with ``keep_logs=True``.
+
+A controller is named by its kind or, for a variant (a kind with scenario keys of its own,
+:class:`~steerguard.scenario.sweep.ControllerVariant`), by the variant's name: that name is
+the ``controller`` column, the log folder's suffix and ``meta["controller"]`` (the kind
+is ``meta["controller_kind"]``), and the classes and the report group by it.
 
 Each assisted case is classed against its unassisted twin, the same case with ``"none"``
 (run automatically when the sweep does not list it), by :func:`classify`:
@@ -291,34 +296,37 @@ def _controller(scenario, kind: str, reuse: bool):
 
     if not reuse:
         return build_controller(scenario, kind)
+    # Everything build_controller reads: variants of one kind differ in any of these.
     key = (kind, scenario.vehicle, scenario.steering, scenario.mpc, scenario.safety,
-           scenario.road, scenario.idm)
+           scenario.road, scenario.idm, scenario.identify, scenario.prediction,
+           scenario.probe, scenario.validation, scenario.faults)
     if key not in _CONTROLLERS:
         _CONTROLLERS[key] = build_controller(scenario, kind)
     return _CONTROLLERS[key]
 
 
-def _run_chunk(items: list[tuple[int, str, dict]], log_dir: str | None,
+def _run_chunk(items: list[tuple[int, str, str, dict]], log_dir: str | None,
                reuse: bool) -> list[tuple[int, str, dict, str]]:
-    """Run (case, kind, scenario dict) items in this worker; returns (case, kind, summary,
-    error) per item. A run that raises gives an empty summary and its error message, so
-    one bad case does not stop a sweep."""
+    """Run (case, controller name, kind, scenario dict) items in this worker; returns
+    (case, name, summary, error) per item. A run that raises gives an empty summary and
+    its error message, so one bad case does not stop a sweep."""
     from ..scenario.run import run_scenario
     from ..scenario.schema import scenario_from_dict
     from .metrics import summarize
 
     out = []
-    for case, kind, d in items:
+    for case, name, kind, d in items:
         try:
             sc = scenario_from_dict(d, f"case {case}")
             log = run_scenario(sc, kind, controller=_controller(sc, kind, reuse))
-            log.meta["controller"] = kind
+            log.meta["controller"] = name
+            log.meta["controller_kind"] = kind
             summary = summarize(log)
             if log_dir is not None:
-                log.save(Path(log_dir) / f"case{case:05d}-{kind}")
-            out.append((case, kind, summary, ""))
+                log.save(Path(log_dir) / f"case{case:05d}-{name}")
+            out.append((case, name, summary, ""))
         except Exception as e:  # noqa: BLE001 - recorded in the row, the sweep goes on
-            out.append((case, kind, {}, f"{type(e).__name__}: {e}".replace("\n", " ")))
+            out.append((case, name, {}, f"{type(e).__name__}: {e}".replace("\n", " ")))
     return out
 
 
@@ -407,7 +415,9 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
             shutil.rmtree(out / "logs", ignore_errors=True)
     meta = {"hash": digest, "name": sweep.name, "source": str(sweep.source),
             "n_cases": sweep.n_cases, "controllers": list(sweep.run_controllers),
-            "keys": list(sweep.keys), "report": sweep.report}
+            "keys": list(sweep.keys), "report": sweep.report,
+            "variants": {v.name: {"kind": v.kind, "set": dict(v.set)}
+                         for v in sweep.variants}}
     (meta_path.with_suffix(".tmp")).write_text(json.dumps(meta, indent=1) + "\n")
     os.replace(meta_path.with_suffix(".tmp"), meta_path)
 
@@ -417,8 +427,10 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
         with res_path.open("r+b") as fh:  # drop a torn last line before appending
             fh.truncate(good_len)
     done = {(r["case"], r["controller"]) for r in done_rows}
-    todo = [(c.case, k, c.scenario) for c in cases for k in sweep.run_controllers
-            if (c.case, k) not in done]
+    # A variant's scenario is the case's with its keys set (validated here, before
+    # anything runs); plain kinds share the case's dict.
+    todo = [(c.case, k, sweep.kind(k), sweep.run_scenario(c, k)) for c in cases
+            for k in sweep.run_controllers if (c.case, k) not in done]
     skipped = sweep.n_cases * len(sweep.run_controllers) - len(todo)
     if limit is not None:
         todo = todo[:max(0, int(limit))]

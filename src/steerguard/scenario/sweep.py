@@ -6,7 +6,11 @@ Schema (TOML; unknown keys are errors)::
     description = "..."            # str
     base = "paper"                 # required: a scenario file (relative to the sweep file)
                                    # or a library name
-    controllers = ["rti", "none"]  # required: controller kinds, no duplicates
+    controllers = ["rti", "none"]  # required: controller kinds or variants, no duplicates
+    # a variant: a kind with scenario keys set for it alone, e.g.
+    #   { name = "rti-intent", kind = "rti",
+    #     set = { "controller.prediction" = "intent", "safety.margin" = 0.35 } }
+    # or the name of a preset (PRESETS: "rti-intent")
     samples = 500                  # random draws per grid point; required with [random]
     seed = 1                       # int >= 0 (default 0)
     [grid]                         # every combination of these lists
@@ -34,6 +38,15 @@ fixed by the file (not by the order or the worker that runs it) and the grid poi
 their draws: compliant and stiff drivers meet the same traffic (a paired comparison).
 Without ``[random]`` each grid point is one case; without ``[grid]`` there is one point.
 Random draws are floats; vary integer keys (lanes, counts) on the grid.
+
+Controller variants: an entry of ``controllers`` is a kind (``"rti"``), a preset's name
+(:data:`PRESETS`) or a table ``{ name, kind, set }``. ``set`` maps dotted scenario keys
+(as above) to values applied on top of every case for that controller only, so
+``results.csv``'s ``controller`` column, the classes and the report carry the variant's
+name and compare it with the plain kinds on the same cases. A variant may not set a key
+the sweep varies (the twins would differ in more than the controller), nor
+``controller.kind`` (that is ``kind``), and its kind may not be ``"none"``: every assisted
+run is classed against the one plain unassisted twin ``"none"``.
 """
 
 from __future__ import annotations
@@ -53,12 +66,14 @@ import numpy as np
 from .library import load_scenario
 from .schema import Scenario, ScenarioError, scenario_from_dict, scenario_to_dict
 
-__all__ = ["Sweep", "SweepCase", "SweepError", "read_sweep", "sweep_from_dict", "set_key",
-           "get_key"]
+__all__ = ["Sweep", "SweepCase", "SweepError", "ControllerVariant", "PRESETS", "read_sweep",
+           "sweep_from_dict", "set_key", "get_key", "apply_keys"]
 
 _TOP = {"name", "description", "base", "controllers", "samples", "seed", "grid", "random",
         "report"}
 _REPORT = {"x", "y", "margin_m", "margin_s", "min_distance_m"}
+_VARIANT = {"name", "kind", "set"}
+_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
 
 class SweepError(ScenarioError):
@@ -141,6 +156,51 @@ def set_key(d: dict, key: str, value: Any) -> dict:
 
 
 @dataclass(frozen=True)
+class ControllerVariant:
+    """A controller kind run with scenario keys of its own (a sweep's table entry in
+    ``controllers``, or a preset)."""
+
+    name: str
+    """The name results.csv, the classes and the report use (letters, digits, ``-_.``)."""
+    kind: str
+    """The controller kind it builds (one of the schema's ``CONTROLLER_KINDS`` but "none")."""
+    set: tuple[tuple[str, Any], ...] = ()
+    """(dotted scenario key, value) applied on top of each case, in order."""
+    description: str = ""
+
+    def apply(self, d: dict) -> dict:
+        """Set this variant's keys in the TOML-shaped scenario dict ``d`` (in place);
+        returns ``d``. Raises ``KeyError`` as :func:`set_key`."""
+        return apply_keys(d, dict(self.set))
+
+
+PRESETS: dict[str, ControllerVariant] = {
+    "rti-intent": ControllerVariant(
+        "rti-intent", "rti",
+        (("controller.prediction", "intent"), ("safety.margin", 0.35)),
+        "The paper's RTI controller with the intent-aware prediction (the driver's "
+        "measured torque carried over the horizon, issue 6) and a 0.35 m lateral margin "
+        "instead of 0.1 m. A compliant driver keeps steering about 0.8 s after he feels "
+        "the torque (reaction and blend), so the EV overshoots the bound by 0.2-0.3 m; "
+        "the margin absorbs it. Measured on sweeps/paper-neighbourhood.toml: see "
+        "docs/sweeps/paper-neighbourhood.md."),
+}
+"""Named controller variants beyond the paper, usable as plain entries of a sweep's
+``controllers``. The paper's own settings (prediction "paper", margin 0.1 m) stay the
+scenarios' defaults."""
+
+
+def apply_keys(d: dict, keys: dict) -> dict:
+    """Set every dotted ``key: value`` of ``keys`` in the TOML-shaped dict ``d`` (in place,
+    in order); returns ``d``. For scenarios: ``scenario_from_dict(apply_keys(
+    scenario_to_dict(sc), {"safety.margin": 0.35}))``. Raises ``KeyError`` as
+    :func:`set_key`."""
+    for k, v in keys.items():
+        set_key(d, k, v)
+    return d
+
+
+@dataclass(frozen=True)
 class SweepCase:
     """One case of a sweep: its id, the values it sets and the scenario they give."""
 
@@ -160,6 +220,7 @@ class Sweep:
     base: Scenario
     """The base scenario (loaded and validated)."""
     controllers: tuple[str, ...]
+    """Controller names: kinds and variant names, in the file's order."""
     grid: tuple[tuple[str, tuple], ...] = ()
     """(key, values) in the file's order."""
     random: tuple[tuple[str, tuple[float, float]], ...] = ()
@@ -172,6 +233,39 @@ class Sweep:
     description: str = ""
     source: str = "<dict>"
     """Where the sweep was read from."""
+    variants: tuple[ControllerVariant, ...] = ()
+    """The entries of ``controllers`` that are variants (tables or presets)."""
+
+    def kind(self, name: str) -> str:
+        """The controller kind run under controller name ``name``."""
+        for v in self.variants:
+            if v.name == name:
+                return v.kind
+        return name
+
+    def variant(self, name: str) -> ControllerVariant | None:
+        """The variant named ``name``, or None for a plain kind."""
+        return next((v for v in self.variants if v.name == name), None)
+
+    def run_scenario(self, case: SweepCase, name: str) -> dict:
+        """The TOML-shaped scenario controller ``name`` runs for ``case``: the case's own,
+        with a variant's keys set on top (re-validated).
+
+        Raises
+        ------
+        SweepError
+            Naming the sweep file, the case, the variant and the scenario's complaint.
+        """
+        var = self.variant(name)
+        if var is None or not var.set:
+            return case.scenario
+        d = var.apply(copy.deepcopy(case.scenario))
+        try:
+            sc = scenario_from_dict(d, f"{self.source} case {case.case} controller "
+                                       f"{name!r}")
+        except ScenarioError as e:
+            raise SweepError(str(e)) from None
+        return scenario_to_dict(sc)
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -240,7 +334,12 @@ class Sweep:
     def content_hash(self) -> str:
         """SHA-256 of what determines the results: the base scenario (written out), the
         controllers, grid, ranges, samples and seed (not the name, description or report)."""
-        doc = {"base": scenario_to_dict(self.base), "controllers": list(self.controllers),
+        # A plain kind is its name (so the hash of a sweep without variants is what it
+        # was before variants existed, and its results resume); a variant is its table.
+        ctl = [n if (v := self.variant(n)) is None else
+               {"name": v.name, "kind": v.kind, "set": [[k, x] for k, x in v.set]}
+               for n in self.controllers]
+        doc = {"base": scenario_to_dict(self.base), "controllers": ctl,
                "grid": [[k, list(v)] for k, v in self.grid],
                "random": [[k, list(r)] for k, r in self.random],
                "samples": self.samples, "seed": self.seed}
@@ -312,13 +411,8 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
     ctl = d["controllers"]
     if not isinstance(ctl, list) or not ctl:
         raise SweepError(f"{src}: controllers = {ctl!r}: expected a non-empty list of "
-                         f"controller kinds ({', '.join(CONTROLLER_KINDS)})")
-    for n, k in enumerate(ctl):
-        if k not in CONTROLLER_KINDS:
-            raise SweepError(f"{src}: controllers.{n} = {k!r}: expected one of "
-                             f"{', '.join(CONTROLLER_KINDS)}")
-        if k in ctl[:n]:
-            raise SweepError(f"{src}: controllers.{n} = {k!r}: listed twice")
+                         f"controller kinds ({', '.join(CONTROLLER_KINDS)}), presets "
+                         f"({', '.join(PRESETS)}) or {{ name, kind, set }} tables")
 
     seed = d.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
@@ -376,6 +470,7 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
         raise SweepError(f"{src}: report.{bad[0]}: unknown key; expected one of "
                          f"{', '.join(sorted(_REPORT))}")
     varied = [k for k, _ in grid_items] + [k for k, _ in rnd_items]
+    names, variants = _controllers(src, ctl, base_dict, varied, CONTROLLER_KINDS)
     for ax in ("x", "y"):
         if ax in report and report[ax] not in varied:
             raise SweepError(f"{src}: report.{ax} = {report[ax]!r}: expected one of the "
@@ -385,14 +480,96 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
             raise SweepError(f"{src}: report.{k} = {report[k]!r}: expected a number >= 0")
 
     name = d.get("name") or (Path(src).stem if src != "<dict>" else "sweep")
-    sw = Sweep(name=name, base=base, controllers=tuple(ctl), grid=tuple(grid_items),
+    sw = Sweep(name=name, base=base, controllers=names, grid=tuple(grid_items),
                random=tuple(rnd_items), samples=samples, seed=seed, report=dict(report),
-               description=d.get("description", ""), source=src)
+               description=d.get("description", ""), source=src, variants=variants)
     # Type errors in grid values show up on the first case that uses them: check one
-    # case per grid value now, so a bad file fails before anything runs.
+    # case per grid value now (with every variant), so a bad file fails before anything
+    # runs.
     for g in range(sw.n_grid):
-        sw.case(g * sw.samples)
+        c = sw.case(g * sw.samples)
+        for v in variants:
+            sw.run_scenario(c, v.name)
     return sw
+
+
+def _controllers(src: str, ctl: list, base: dict, varied: list[str],
+                 kinds: tuple[str, ...]) -> tuple[tuple[str, ...],
+                                                  tuple[ControllerVariant, ...]]:
+    """Validate the ``controllers`` list: names in order and the variants among them."""
+    names: list[str] = []
+    variants: list[ControllerVariant] = []
+    for n, entry in enumerate(ctl):
+        where = f"{src}: controllers.{n}"
+        if isinstance(entry, str):
+            if entry in PRESETS:
+                variants.append(PRESETS[entry])
+            elif entry not in kinds:
+                raise SweepError(f"{where} = {entry!r}: expected one of "
+                                 f"{', '.join(kinds)}, a preset ({', '.join(PRESETS)}) or "
+                                 "a { name, kind, set } table")
+            name = entry
+        elif isinstance(entry, dict):
+            variants.append(_variant(src, n, entry, base, varied, kinds))
+            name = variants[-1].name
+            where = f"{where} ({name})"
+        else:
+            raise SweepError(f"{where} = {entry!r}: expected a controller kind, a preset or "
+                             "a { name, kind, set } table")
+        if name in names:
+            raise SweepError(f"{where} = {name!r}: listed twice (names must be unique)")
+        names.append(name)
+    return tuple(names), tuple(variants)
+
+
+def _variant(src: str, n: int, e: dict, base: dict, varied: list[str],
+             kinds: tuple[str, ...]) -> ControllerVariant:
+    where = f"{src}: controllers.{n}"
+    unknown = sorted(set(e) - _VARIANT)
+    if unknown:
+        raise SweepError(f"{where}.{unknown[0]}: unknown key; expected name, kind, set")
+    for r in ("name", "kind"):
+        if r not in e:
+            raise SweepError(f"{where}.{r}: missing key (a variant needs name, kind and "
+                             "set)")
+    name, kind = e["name"], e["kind"]
+    if not isinstance(name, str) or not name or not set(name) <= _NAME_CHARS:
+        raise SweepError(f"{where}.name = {name!r}: expected a non-empty name of letters, "
+                         "digits, '-', '_' and '.' (it names result rows and files)")
+    if name in kinds or name in PRESETS:
+        raise SweepError(f"{where}.name = {name!r}: the name of a controller kind or preset;"
+                         " expected a name of its own")
+    table = f"controllers.{n} ({name})"
+    where = f"{src}: {table}"
+    if kind not in kinds:
+        raise SweepError(f"{where}.kind = {kind!r}: expected one of {', '.join(kinds)}")
+    if kind == "none":
+        raise SweepError(f"{where}.kind = 'none': expected an assisting kind (every "
+                         "assisted run is classed against the plain unassisted twin "
+                         "\"none\")")
+    sets = e.get("set", {})
+    if not isinstance(sets, dict):
+        raise SweepError(f"{where}.set = {sets!r}: expected a table of \"dotted.key\" = "
+                         "value")
+    for k, v in sets.items():
+        _check_key(src, f"{table}.set", k, base)
+        if k == "controller.kind":
+            raise SweepError(f"{where}.set.\"{k}\": the kind is the variant's kind key")
+        if k in varied:
+            raise SweepError(f"{where}.set.\"{k}\": also varied by the sweep; expected "
+                             "keys the sweep does not vary (the twins would differ in more "
+                             "than the controller)")
+        if isinstance(v, dict):
+            raise SweepError(f"{where}.set.\"{k}\" = {v!r}: expected a value (number, "
+                             "string, boolean or list), not a table")
+    var = ControllerVariant(name, kind, tuple(sets.items()))
+    # Validate the keys on the base now, so the error names the variant and the key.
+    d = var.apply(copy.deepcopy(base))
+    try:
+        scenario_from_dict(d, f"{where}: set on the base")
+    except ScenarioError as e:
+        raise SweepError(str(e)) from None
+    return var
 
 
 def read_sweep(path: str | Path) -> Sweep:
