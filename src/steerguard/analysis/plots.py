@@ -178,6 +178,38 @@ def _time_limits(ax, runs: dict[str, RunLog]) -> None:
         ax.set_xlim(t0, t1)
 
 
+def _colours(k: int) -> tuple[str, str]:
+    """Measured-trace and prediction colours of the k-th run."""
+    return _RUN_COLOURS[k % 5], _PRED_COLOURS[k % 5]
+
+
+def _state_and_predictions(ax, runs: dict[str, RunLog], index: int) -> list[np.ndarray]:
+    """Per run, each open-loop prediction of state ``index`` (thin) and the measured trace
+    (thick); returns the predictions drawn, one (n_solves, N+1) array per run with plans."""
+    drawn = []
+    for k, (label, log) in enumerate(runs.items()):
+        c, cp = _colours(k)
+        if _has_plans(log):
+            tp = _plan_times(log, _params(log).mpc.Ts)
+            y = log.plan_x[:, :, index]
+            for j in range(len(log.plan_t)):
+                ax.plot(tp[j], y[j], color=cp, lw=0.8, alpha=0.75, zorder=2, gid="prediction",
+                        label=f"OL predictions ({label})" if j == 0 else None)
+            drawn.append(y)
+        ax.plot(log.t, log.x[:, index], color=c, lw=2.0, zorder=3,
+                label=f"measurement ({label})")
+    return drawn
+
+
+def _finish_time_axes(ax, runs: dict[str, RunLog], index: int) -> None:
+    """Time limits and labels, grid and legend of an axes of state ``index`` over time."""
+    _time_limits(ax, runs)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(STATE_FIELDS[index].label)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
 # --------------------------------------------------------------------------- Fig. 4
 def plot_lateral(runs) -> Figure:
     """Lateral position e_y over time with the controller's open-loop predictions (Fig. 4).
@@ -204,18 +236,8 @@ def plot_lateral(runs) -> Figure:
     narrow = 0.5 * (p0.road.lane_width - p0.vehicle.width) - p0.safety.margin
     lo = min(float(np.nanmin(r.x[:, X.EY])) for r in runs.values())
     hi = max(float(np.nanmax(r.x[:, X.EY])) for r in runs.values())
-    for k, (label, log) in enumerate(runs.items()):
-        c, cp = _RUN_COLOURS[k % 5], _PRED_COLOURS[k % 5]
-        if _has_plans(log):
-            Ts = _params(log).mpc.Ts
-            tp = _plan_times(log, Ts)
-            ey = log.plan_x[:, :, X.EY]
-            for j in range(len(log.plan_t)):
-                ax.plot(tp[j], ey[j], color=cp, lw=0.8, alpha=0.75, zorder=2, gid="prediction",
-                        label=f"OL predictions ({label})" if j == 0 else None)
-            lo, hi = min(lo, float(np.nanmin(ey))), max(hi, float(np.nanmax(ey)))
-        ax.plot(log.t, log.x[:, X.EY], color=c, lw=2.0, zorder=3,
-                label=f"measurement ({label})")
+    for ey in _state_and_predictions(ax, runs, X.EY):
+        lo, hi = min(lo, float(np.nanmin(ey))), max(hi, float(np.nanmax(ey)))
     pad = 0.15 * max(hi - lo, 0.5)
     ylo, yhi = lo - pad, hi + pad
     for e in edges:
@@ -230,11 +252,7 @@ def plot_lateral(runs) -> Figure:
     for b, lab in ((narrow, "in-lane bounds (10)"), (-narrow, None)):
         ax.axhline(b, color="0.4", lw=0.9, ls=":", zorder=1, label=lab)
     ax.set_ylim(min(ylo, -narrow - 0.1), max(yhi, narrow + 0.1))
-    _time_limits(ax, runs)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(STATE_FIELDS[X.EY].label)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _finish_time_axes(ax, runs, X.EY)
     _title(fig, "Lateral position and open-loop predictions", runs)
     return fig
 
@@ -266,7 +284,7 @@ def plot_torque(runs) -> Figure:
     fig, (ax, axd) = _new_figure(8.0, 5.5, nrows=2, height_ratios=[2.2, 1.0])
     first_lim = True
     for k, (label, log) in enumerate(runs.items()):
-        c, cp = _RUN_COLOURS[k % 5], _PRED_COLOURS[k % 5]
+        c, cp = _colours(k)
         p = _params(log)
         if _has_plans(log) and log.plan_u.size:
             for j in range(len(log.plan_t)):
@@ -311,22 +329,9 @@ def plot_steering(runs) -> Figure:
     """
     runs = _as_runs(runs)
     fig, (ax,) = _new_figure(8.0, 4.0)
-    for k, (label, log) in enumerate(runs.items()):
-        c, cp = _RUN_COLOURS[k % 5], _PRED_COLOURS[k % 5]
-        if _has_plans(log):
-            tp = _plan_times(log, _params(log).mpc.Ts)
-            th = log.plan_x[:, :, X.THETA]
-            for j in range(len(log.plan_t)):
-                ax.plot(tp[j], th[j], color=cp, lw=0.8, alpha=0.75, zorder=2, gid="prediction",
-                        label=f"OL predictions ({label})" if j == 0 else None)
-        ax.plot(log.t, log.x[:, X.THETA], color=c, lw=2.0, zorder=3,
-                label=f"measurement ({label})")
+    _state_and_predictions(ax, runs, X.THETA)
     ax.axhline(0.0, color="k", lw=0.6)
-    _time_limits(ax, runs)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(STATE_FIELDS[X.THETA].label)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    _finish_time_axes(ax, runs, X.THETA)
     _title(fig, "Steering-wheel angle and open-loop predictions", runs)
     return fig
 
@@ -473,7 +478,7 @@ class _TopView:
         # Every run: EV body and past trajectory; runs with plans: predictions.
         self.ev = {}
         for k, (label, log) in enumerate(runs.items()):
-            c = _RUN_COLOURS[k % 5]
+            c = _colours(k)[0]
             d = {
                 "past": ax.plot([], [], color=c, lw=1.6, zorder=3.5 if k == 0 else 3,
                                 label=f"EV CL traj. ({label})")[0],

@@ -90,9 +90,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
-from ..params import SteeringParams
+from ..params import SteeringParams, _check_finite, _nonnegative, _positive
+from .discretise import dt_key, restarts, zoh
 
 __all__ = [
     "IdentificationParams",
@@ -215,25 +215,15 @@ class IdentificationParams:
         if self.method not in METHODS:
             raise ValueError(f"IdentificationParams.method = {self.method!r}: expected one "
                              f"of {', '.join(METHODS)}")
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name == "method":
-                continue
-            if not math.isfinite(v):
-                raise ValueError(f"IdentificationParams.{f.name} = {v!r}: expected a finite number")
+        _check_finite(self)
         if self.tau_c_max != 0.0 and not self.tau_c_max >= self.tau_c_min:
             raise ValueError(f"IdentificationParams.tau_c_max = {self.tau_c_max!r}: expected "
                              "0 (no condition) or at least tau_c_min")
-        for n in ("J_eq_prior", "b_eq_prior", "k_eq_prior", "prior_std_rel", "residual_std",
-                  "filter_time", "output_time", "probe_frequency", "max_gap"):
-            if getattr(self, n) <= 0:
-                raise ValueError(f"IdentificationParams.{n} = {getattr(self, n)!r}: "
-                                 "expected a positive value")
-        for n in ("tau_c_min", "theta_dot_min", "speed_min", "info_min", "highpass_time",
-                  "probe_amplitude", "offset_std", "probe_frequency_2", "quiet_time", "tau_c_max"):
-            if getattr(self, n) < 0:
-                raise ValueError(f"IdentificationParams.{n} = {getattr(self, n)!r}: "
-                                 "expected a value >= 0")
+        _positive(self, "J_eq_prior", "b_eq_prior", "k_eq_prior", "prior_std_rel",
+                  "residual_std", "filter_time", "output_time", "probe_frequency", "max_gap")
+        _nonnegative(self, "tau_c_min", "theta_dot_min", "speed_min", "info_min",
+                     "highpass_time", "probe_amplitude", "offset_std", "probe_frequency_2",
+                     "quiet_time", "tau_c_max")
         if not 0.0 < self.bound_rel < 1.0:
             raise ValueError(f"IdentificationParams.bound_rel = {self.bound_rel!r}: "
                              "expected 0 < bound_rel < 1")
@@ -252,9 +242,7 @@ class IdentificationParams:
                     and self.block_time <= 60.0):
                 raise ValueError(f"IdentificationParams.block_time = {self.block_time!r}: "
                                  "expected at least one period of the lower tone and at most 60 s")
-            if not 0.0 < self.residual_max:
-                raise ValueError(f"IdentificationParams.residual_max = {self.residual_max!r}:"
-                                 " expected a positive value")
+            _positive(self, "residual_max")
             if not (isinstance(self.blocks_min, int) and self.blocks_min >= 1):
                 raise ValueError(f"IdentificationParams.blocks_min = {self.blocks_min!r}: "
                                  "expected an integer >= 1")
@@ -359,13 +347,9 @@ class _StateVariableFilter:
         self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _discrete(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        key = round(dt * 1e7)
+        key = dt_key(dt)
         if key not in self._cache:
-            M = np.zeros((4, 4))
-            M[:3, :3] = self.A * dt
-            M[:3, 3] = self.B * dt
-            E = expm(M)
-            self._cache[key] = (E[:3, :3], E[:3, 3])
+            self._cache[key] = zoh(self.A, self.B, dt)
         return self._cache[key]
 
     def settle(self, u: np.ndarray) -> None:
@@ -534,7 +518,7 @@ class SteeringIdentifier:
         u = np.array([theta, theta_dot, tau_c, 1.0], dtype=float)
         if not np.all(np.isfinite(u)):
             return  # a dropped sample: keep the filters, learn nothing
-        if self._t is None or not (0.0 < t - self._t <= p.max_gap):
+        if restarts(self._t, t, p.max_gap):
             # Start (or a gap): restart the filters at rest on this input and wait until
             # their start transient has died out before learning again.
             self._svf.settle(u)

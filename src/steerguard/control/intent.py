@@ -61,14 +61,14 @@ Disturbance models for offset-free model-predictive control, AIChE J. 49. Van Lo
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
 
-from ..params import SteeringParams
+from ..params import SteeringParams, _check_finite, _nonnegative, _positive
+from .discretise import dt_key, restarts, zoh
 
 __all__ = ["IntentParams", "IntentEstimator"]
 
@@ -103,18 +103,10 @@ class IntentParams:
     """A longer gap between measurements [s] (or a non-increasing time) restarts the filter."""
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"IntentParams.{f.name} = {v!r}: expected a finite number")
-        if self.rate_threshold < 0:
-            raise ValueError(f"IntentParams.rate_threshold = {self.rate_threshold!r}: "
-                             "expected a value >= 0")
-        for n in ("theta_std", "theta_dot_std", "intent_accel_psd", "model_torque_psd",
-                  "rate_decay_time", "max_gap"):
-            if getattr(self, n) <= 0:
-                raise ValueError(f"IntentParams.{n} = {getattr(self, n)!r}: "
-                                 "expected a positive value")
+        _check_finite(self)
+        _nonnegative(self, "rate_threshold")
+        _positive(self, "theta_std", "theta_dot_std", "intent_accel_psd", "model_torque_psd",
+                  "rate_decay_time", "max_gap")
         if not 0.0 <= self.b_dr_fraction <= 1.0:
             raise ValueError(f"IntentParams.b_dr_fraction = {self.b_dr_fraction!r}: "
                              "expected 0 <= b_dr_fraction <= 1")
@@ -174,7 +166,7 @@ class IntentEstimator:
         self._u = 0.0
 
     def _discrete(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        key = round(dt * 1e7)
+        key = dt_key(dt)
         if key not in self._cache:
             n = 4
             # Van Loan: expm([[-A, Qc], [0, A']] dt) gives Ad and Qd.
@@ -185,11 +177,7 @@ class IntentEstimator:
             E = expm(M)
             Ad = E[n:, n:].T
             Qd = Ad @ E[:n, n:]
-            # Input matrix for a zero-order hold on tau_c.
-            Mb = np.zeros((n + 1, n + 1))
-            Mb[:n, :n] = self._A * dt
-            Mb[:n, n] = self._B * dt
-            Bd = expm(Mb)[:n, n]
+            _, Bd = zoh(self._A, self._B, dt)  # input matrix for a zero-order hold on tau_c
             self._cache[key] = (Ad, Bd, 0.5 * (Qd + Qd.T))
         return self._cache[key]
 
@@ -215,7 +203,7 @@ class IntentEstimator:
         if not (np.all(np.isfinite(z)) and math.isfinite(tau_c)):
             return
         p = self.params
-        if self._t is None or not (0.0 < t - self._t <= p.max_gap):
+        if restarts(self._t, t, p.max_gap):
             # (Re)start: the wheel is where it is measured; the intent is taken as the
             # wheel angle that would hold this state without tau_c (from (7') at rest),
             # uncertain.
