@@ -17,8 +17,20 @@ from .control import NullController, TorqueMPC, make_controller
 from .record import RunLog
 from .scenario import Scenario, ScenarioError, load_scenario, run_scenario
 from .sim import simulate
+from .scenario.run import register_traffic_model
 
 __version__ = "0.1.0"
+
+
+def _sumo_traffic():
+    # The package root wires the optional integrations into the scenario layer, which sits
+    # below the adapters (layering contract in pyproject.toml); imported only when used.
+    from .adapters.traffic_sim import sumo_traffic_factory
+
+    return sumo_traffic_factory()
+
+
+register_traffic_model("sumo", _sumo_traffic)
 
 __all__ = [
     "IDMParams",

@@ -51,7 +51,8 @@ import numpy as np
 from ..params import IDMParams, RoadParams, VehicleParams, _check, _check_finite
 from ..sim.traffic import TargetSpec
 
-__all__ = ["SumoOptions", "SumoTraffic", "sumo_traffic", "sumo_available", "netconvert_path"]
+__all__ = ["SumoOptions", "SumoTraffic", "sumo_traffic", "sumo_available", "netconvert_path",
+           "sumo_traffic_factory"]
 
 _EDGE = "road"
 _EV = "ev"
@@ -366,6 +367,15 @@ class SumoTraffic:
                 f'departSpeed="{speed!r}" departPosLat="0" insertionChecks="none"/>')
         lines.append("</routes>")
         self._routes.write_text("\n".join(lines) + "\n")
+
+
+def sumo_traffic_factory():
+    """:func:`sumo_traffic`, once SUMO is known to be there; ``RuntimeError`` naming what
+    is missing otherwise (the loader of the traffic model "sumo")."""
+    why = sumo_available()
+    if why is not None:
+        raise RuntimeError(f"SUMO traffic is not available: {why}")
+    return sumo_traffic
 
 
 def sumo_traffic(scenario, ev_s0: float, options: SumoOptions = SumoOptions()) -> SumoTraffic:

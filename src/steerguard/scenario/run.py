@@ -7,14 +7,31 @@ controller object.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from ..record.log import RunLog
 from ..sim.loop import simulate
 from .schema import CONTROLLER_KINDS, Scenario
 
-__all__ = ["build_controller", "run_scenario", "traffic_model", "TRAFFIC_MODELS"]
+__all__ = ["build_controller", "run_scenario", "traffic_model", "register_traffic_model",
+           "TRAFFIC_MODELS"]
 
-TRAFFIC_MODELS = ("ours", "sumo")
-"""Who drives the TVs: the simulator's own IDM, or Eclipse SUMO (adapters.traffic_sim)."""
+# Name -> loader returning the traffic factory (None: the simulator's own). "sumo" is
+# registered by the package root: this layer sits below the adapters and imports none.
+_TRAFFIC_LOADERS: dict[str, Callable[[], Callable | None]] = {"ours": lambda: None}
+
+TRAFFIC_MODELS: tuple[str, ...] = ("ours",)
+"""Who drives the TVs: "ours" (the simulator's own IDM) and the registered ones, "sumo"
+(Eclipse SUMO, :mod:`steerguard.adapters.traffic_sim`) in the installed package."""
+
+
+def register_traffic_model(name: str, loader: Callable[[], Callable | None]) -> None:
+    """Make ``name`` a traffic model: ``loader()`` returns its traffic factory for
+    :func:`~steerguard.sim.loop.simulate` (imported only when used), or raises
+    ``RuntimeError`` naming why it is not available."""
+    global TRAFFIC_MODELS
+    _TRAFFIC_LOADERS[name] = loader
+    TRAFFIC_MODELS = tuple(_TRAFFIC_LOADERS)
 
 
 def build_controller(scenario: Scenario, kind: str | None = None):
@@ -59,17 +76,10 @@ def traffic_model(name: str = "ours"):
     "ours" (``None``, the simulator's own IDM traffic) or "sumo" (Eclipse SUMO, extra
     ``sumo``). Raises ``ValueError`` for an unknown name and ``RuntimeError`` when SUMO is
     not installed."""
-    if name not in TRAFFIC_MODELS:
+    if name not in _TRAFFIC_LOADERS:
         raise ValueError(f"unknown traffic model {name!r}: expected one of "
                          f"{', '.join(TRAFFIC_MODELS)}")
-    if name == "ours":
-        return None
-    from ..adapters.traffic_sim import sumo_available, sumo_traffic  # optional extra
-
-    why = sumo_available()
-    if why is not None:
-        raise RuntimeError(f"SUMO traffic is not available: {why}")
-    return sumo_traffic
+    return _TRAFFIC_LOADERS[name]()
 
 
 def run_scenario(scenario: Scenario, kind: str | None = None, controller=None,

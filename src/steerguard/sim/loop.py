@@ -27,7 +27,7 @@ import numpy as np
 
 from ..control.base import Controller, NullController
 from ..control.guard import SafetyMonitor
-from ..control.guarded import GuardedStepInfo
+from ..control.validation import ValidationResult
 from ..record.log import RunLog
 from ..road import lane_of
 from ..state import NX, X
@@ -182,8 +182,9 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
                 plans_t.append(float(t))
                 solve_ms.append(float(info.solve_ms))
                 status.append(str(info.status))
-                validation.append(info.validation.action
-                                  if isinstance(info, GuardedStepInfo) and info.validation
+                # A guarded controller's info carries the validator's verdict.
+                verdict = getattr(info, "validation", None)
+                validation.append(verdict.action if isinstance(verdict, ValidationResult)
                                   else "")
                 plans_u.append(np.asarray(info.plan_u, dtype=float))
                 plans_x.append(np.asarray(info.plan_x, dtype=float))
