@@ -39,7 +39,7 @@ def _state(vx=10.6, ey=0.0, theta=0.0, epsi=0.0):
 
 
 def _check_limits(commands, observations):
-    for obs, cmd in zip(observations, commands):
+    for obs, cmd in zip(observations, commands, strict=True):
         prev = obs.tau_applied
         assert cmd.moves.shape == (MP.moves_per_solve,)
         assert cmd.dt == MP.Ts
@@ -106,7 +106,7 @@ def test_rti_agrees_with_converged_solution(exact_run, sqp_steps, tol):
     observations, commands = exact_run
     ctrl = TorqueMPC(solver="rti", sqp_steps=sqp_steps)
     worst = 0.0
-    for obs, ref in zip(observations, commands):
+    for obs, ref in zip(observations, commands, strict=True):
         cmd = ctrl.step(obs)
         assert cmd.info.status == "ok"
         assert cmd.info.iterations == sqp_steps

@@ -4,6 +4,7 @@ Implements Ercan et al., AVEC'16 (see SPEC.md for the equations) with a real-tim
 a closed-loop simulator, scenario sweeps and integrations.
 """
 
+from .control import NullController, TorqueMPC, make_controller
 from .params import (
     IDMParams,
     MPCParams,
@@ -12,12 +13,11 @@ from .params import (
     SteeringParams,
     VehicleParams,
 )
-from .state import NX, STATE_FIELDS, Command, Observation, StepInfo, TargetObservation, X
-from .control import NullController, TorqueMPC, make_controller
 from .record import RunLog
 from .scenario import Scenario, ScenarioError, load_scenario, run_scenario
-from .sim import simulate
 from .scenario.run import register_traffic_model
+from .sim import simulate
+from .state import NX, STATE_FIELDS, Command, Observation, StepInfo, TargetObservation, X
 
 __version__ = "0.1.0"
 

@@ -6,7 +6,6 @@ naming the field; variations are made with :func:`dataclasses.replace`.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, fields
 

@@ -177,7 +177,7 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
             gc.collect()
             gc.disable()
             try:
-                for obs, ref in zip(observations, reference):
+                for obs, ref in zip(observations, reference, strict=True):
                     if isinstance(method, DoMPCSolver):
                         method.bounds(obs)
                         t0 = time.perf_counter()

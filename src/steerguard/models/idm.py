@@ -75,7 +75,7 @@ def preceding(s: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
     lead = np.full(n, -1)
     gap = np.full(n, np.inf)
     order = np.argsort(s, kind="stable")
-    for a, b in zip(order[:-1], order[1:]):
+    for a, b in zip(order[:-1], order[1:], strict=True):
         lead[a] = b
         gap[a] = s[b] - s[a] - length
     return lead, gap
