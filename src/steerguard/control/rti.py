@@ -185,9 +185,20 @@ class CondensedRTI:
             ["w_prev", "p"], ["out"],
         )
         self._nw = nw
+        # Called through a FunctionBuffer on NumPy memory: converting two NumPy arrays to DM
+        # per call costs more than the QP itself (measured: 52 us per call as fn(w, p), 15 us
+        # through the buffer). The buffer owns the function's memory (the QP's hot start).
+        self._in_w = np.zeros(nw)
+        self._in_p = np.zeros(self._warmup_p.size)
+        self._out = np.zeros(nw + 1 + (self.N + 1) * self.n_state)
+        self._buf, self._eval = self._fn.buffer()
+        self._buf.set_arg(0, memoryview(self._in_w))
+        self._buf.set_arg(1, memoryview(self._in_p))
+        self._buf.set_res(0, memoryview(self._out))
         # Warm-up call: allocates the QP memory (and its banner) now, not in the first solve.
+        self._in_p[:] = self._warmup_p
         with quiet_stdout():
-            self._fn(np.zeros(nw), self._warmup_p)
+            self._eval()
         self._used = False
 
     def reset(self) -> None:
@@ -199,7 +210,10 @@ class CondensedRTI:
     def solve(self, p: np.ndarray, w_prev: np.ndarray) -> SolveResult:
         """One RTI step from the previous (unshifted) plan ``w_prev``."""
         self._used = True
-        out = np.asarray(self._fn(w_prev, p)).ravel()
+        self._in_w[:] = w_prev
+        self._in_p[:] = p
+        self._eval()
+        out = self._out.copy()  # the buffer is overwritten by the next call
         nw = self._nw
         return SolveResult(out[:nw], float(out[nw]), self.sqp_steps, True, "",
                            out[nw + 1:].reshape(self.N + 1, self.n_state))
