@@ -35,6 +35,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/steerguard bench solver --json out/bench/solver.json
 	$(BIN)/steerguard bench sim --json out/bench/sim.json
+	$(BIN)/steerguard bench sweep --json out/bench/sweep.json
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
