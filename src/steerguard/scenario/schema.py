@@ -325,15 +325,19 @@ def scenario_to_dict(sc: Scenario) -> dict:
     return out
 
 
-def read_scenario(path: str | Path) -> Scenario:
-    """Load and validate one TOML scenario file."""
+def read_toml(path: str | Path, error: type[Exception] = ValueError) -> dict:
+    """Parse a TOML file; an unreadable file or bad TOML raises ``error`` naming the file."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as e:
-        raise ScenarioError(f"{path}: cannot read: {e.strerror or e}") from None
+        raise error(f"{path}: cannot read: {e.strerror or e}") from None
     try:
-        d = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
-    return scenario_from_dict(d, str(path))
+        raise error(f"{path}: not valid TOML: {e}") from None
+
+
+def read_scenario(path: str | Path) -> Scenario:
+    """Load and validate one TOML scenario file."""
+    return scenario_from_dict(read_toml(path, ScenarioError), str(path))

@@ -56,7 +56,6 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -64,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from .library import load_scenario
-from .schema import Scenario, ScenarioError, scenario_from_dict, scenario_to_dict
+from .schema import Scenario, ScenarioError, read_toml, scenario_from_dict, scenario_to_dict
 
 __all__ = ["Sweep", "SweepCase", "SweepError", "ControllerVariant", "PRESETS", "read_sweep",
            "sweep_from_dict", "set_key", "get_key", "apply_keys"]
@@ -581,12 +580,4 @@ def read_sweep(path: str | Path) -> Sweep:
         Naming the file, the key and what was expected.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise SweepError(f"{path}: cannot read: {e.strerror or e}") from None
-    try:
-        d = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError(f"{path}: not valid TOML: {e}") from None
-    return sweep_from_dict(d, str(path), root=path.parent)
+    return sweep_from_dict(read_toml(path, SweepError), str(path), root=path.parent)
