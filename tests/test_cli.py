@@ -33,6 +33,18 @@ def test_run_writes_the_outputs(tmp_path, capsys):
     assert summarize(log) == summary  # metrics read only the log
 
 
+def test_run_with_the_preset(tmp_path, capsys):
+    """--controller rti-intent runs the rti kind with the preset's prediction and margin."""
+    out = tmp_path / "run"
+    assert main(["run", "paper", "--controller", "rti-intent", "--out", str(out)]) == 0
+    assert "paper (rti-intent)" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    meta = json.loads((out / "meta.json").read_text())
+    assert summary["controller"] == "rti-intent" and meta["controller_kind"] == "rti"
+    assert meta["params"]["safety"]["margin"] == 0.35
+    assert not summary["collision"] and summary["max_ey_m"] < 0.77  # stays further in lane
+
+
 def test_no_assist_run(capsys):
     assert main(["run", "paper", "--no-assist"]) == 0
     out = capsys.readouterr().out

@@ -2,7 +2,7 @@
 
 ::
 
-    steerguard run SCENARIO [--no-assist] [--controller rti|exact|none|angle-mpc] [--out DIR]
+    steerguard run SCENARIO [--no-assist] [--controller KIND|rti-intent] [--out DIR]
                             [--traffic ours|sumo] [--bus virtual|socketcan [--channel NAME]]
     steerguard scenarios
     steerguard plot DIR
@@ -28,7 +28,14 @@ from pathlib import Path
 
 __all__ = ["main"]
 
-_KINDS = ("rti", "exact", "none", "angle-mpc")
+_KINDS = ("rti", "exact", "none", "angle-mpc", "rti-intent")
+"""Controller kinds and presets (steerguard.scenario.sweep.PRESETS) ``run`` accepts."""
+
+
+def _presets() -> dict:
+    from .scenario.sweep import PRESETS
+
+    return PRESETS
 
 
 class _UsageError(Exception):
@@ -86,7 +93,7 @@ def _run_on_bus(sc, kind: str, traffic: str, bus: str, channel: str | None):
 
 
 def _run_one(sc, kind: str, out: Path | None, traffic: str = "ours", bus: str | None = None,
-             channel: str | None = None) -> dict:
+             channel: str | None = None, name: str | None = None) -> dict:
     from .analysis.metrics import summarize, write_summary
     from .scenario import run_scenario
 
@@ -100,6 +107,8 @@ def _run_one(sc, kind: str, out: Path | None, traffic: str = "ours", bus: str | 
             raise
         # SUMO missing, or a scenario it cannot express (a TV that ignores the EV).
         raise _UsageError(f"--traffic {traffic}: {e}") from None
+    if name is not None:  # a preset: the log says which, and its kind
+        log.meta["controller"], log.meta["controller_kind"] = name, kind
     if out is None:
         return summarize(log)
     log.save(out)
@@ -120,13 +129,21 @@ def _plot(folder: Path, required: bool) -> list[Path]:
 def cmd_run(args) -> int:
     sc = _load(args.scenario)
     kind = "none" if args.no_assist else (args.controller or sc.controller)
+    name = kind
+    if kind in _presets():  # a named variant: its scenario keys, then its kind
+        from .scenario import scenario_from_dict, scenario_to_dict
+
+        preset = _presets()[kind]
+        sc = scenario_from_dict(preset.apply(scenario_to_dict(sc)), getattr(sc, "source", ""))
+        kind = preset.kind
     out = Path(args.out) if args.out else None
     traffic = getattr(args, "traffic", "ours")
     bus = getattr(args, "bus", None)
     if bus is None and getattr(args, "channel", None) is not None:
         raise _UsageError("--channel needs --bus")
-    summary = _run_one(sc, kind, out, traffic, bus, getattr(args, "channel", None))
-    label = kind if traffic == "ours" else f"{kind}, {traffic} traffic"
+    summary = _run_one(sc, kind, out, traffic, bus, getattr(args, "channel", None),
+                       name if name != kind else None)
+    label = name if traffic == "ours" else f"{name}, {traffic} traffic"
     if bus is not None:
         label += f", through CAN ({bus})"
     print(f"{sc.name} ({label})" + (f" -> {out}" if out else ""))
@@ -324,7 +341,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-assist", action="store_true",
                    help="no assistance (the same as --controller none)")
     p.add_argument("--controller", choices=_KINDS, default=None,
-                   help="controller kind (default: the scenario's [controller] kind)")
+                   help="controller kind, or the preset rti-intent (default: the scenario's "
+                        "[controller] kind)")
     p.add_argument("--out", metavar="DIR", help="output folder for the run's files")
     p.add_argument("--traffic", choices=("ours", "sumo"), default="ours",
                    help="who drives the TVs: our IDM (default) or Eclipse SUMO's (extra "
