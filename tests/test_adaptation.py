@@ -154,8 +154,13 @@ def _probed(mult, probe=0.2, keep_lane=False):
     return eq, s, np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
 
 
-def test_probe_identifies_a_driver_35_percent_off_in_the_paper_case():
-    eq, s, est = _probed([0.65, 0.65, 0.65])
+@pytest.mark.parametrize("mult", [[0.65, 0.65, 0.65], [1.4, 1.4, 1.4], [0.6, 1.32, 0.67]],
+                         ids=["all -35%", "all +40%", "-40/+32/-33%"])
+def test_probe_identifies_drivers_30_to_50_percent_off_in_the_paper_case(mult):
+    # Sliding, residual-weighted 2.5 s blocks after the driver settles from his yield
+    # (back-to-back blocks left all +40 % 10-12 % low and kept the prior for the mixed
+    # driver). Lightly damped drivers are not identified in 20 s: docs/drivers.md.
+    eq, s, est = _probed(mult)
     assert np.all(np.abs(est / eq - 1.0) < 0.10), est
     assert not s["collision"] and s["limit_violations"] == 0
 

@@ -240,6 +240,20 @@ def test_probe_method_settings_are_validated():
         IdentificationParams(method="magic")
     with pytest.raises(ValueError, match="probe_frequency_2"):
         IdentificationParams(method="probe", probe_frequency_2=0.0)
+    with pytest.raises(ValueError, match="block_hop"):
+        IdentificationParams.probing(block_hop=3.0)  # longer than a block: data skipped
+
+
+def test_probe_method_ignores_blocks_without_the_probe():
+    # The probe paused (tau_c = 0) while the driver weaves: nothing to learn from, and
+    # no division by a zero response either.
+    params = IdentificationParams.probing(amplitude=0.2)
+    ident = SteeringIdentifier(params)
+    for i in range(2001):
+        t = 0.01 * i
+        ident.update(t, 0.5 * math.sin(2.5 * t), 1.25 * math.cos(2.5 * t), 0.0)
+    assert ident.blocks == 0 and not ident.estimate.confident
+    assert ident.estimate.as_dict() == {"J_eq": 0.5, "b_eq": 2.5, "k_eq": 6.25}
 
 
 def test_probe_method_on_synthetic_data_with_an_uncorrelated_intent():
@@ -249,7 +263,8 @@ def test_probe_method_on_synthetic_data_with_an_uncorrelated_intent():
     params = IdentificationParams.probing(amplitude=0.2)
     probe = SteeringIdentifier(params).probe_torque
     # Wheel-angle noise 0.2 mrad: the probe moves the wheel by ~5 mrad, and the residual
-    # gate counts noise as driver activity (with the default 2 mrad it keeps the prior).
+    # gate counts noise as driver activity (with the default 2 mrad the residual-weighted
+    # blocks still come within 5 %, but not every case is confident in 20 s).
     data = simulate(truth, torque=probe, T=20.0, noise=(2e-4, 1e-3),
                     intent=lambda t: (0.02 * math.sin(0.5 * t), 0.01 * math.cos(0.5 * t)))
     ident, history = run(data, params, trace=True)

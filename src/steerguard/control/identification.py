@@ -61,6 +61,20 @@ filter (time constant ``output_time``) so the controller's model changes smoothl
 Exponentially weighted RLS of the arm impedance with an EPS model has been shown with
 humans in the loop (see /work/shared/NOTES.md, "Driver models").
 
+Probe method
+------------
+In closed loop the regression above is confounded: a driver who yields changes ``d`` by
+several Nm during the intervention. Method ``"probe"`` learns only from a small two-tone
+probing torque (at most 0.2 Nm, off by default) while no intervention is under way. The
+wheel angle and the applied torque are demodulated at both tones by least squares over
+blocks of contiguous probe data (tones plus a drift model), giving the response
+``Z(jw) = TAU / TH = k_eq - J_eq w^2 + j b_eq w`` of (7') at two frequencies, hence all
+three parameters. The driver's intent is uncorrelated with the probe and ends up in the
+drift and the residual; a block whose residual is large is dropped or (with
+``residual_weighting``) counts less. :meth:`IdentificationParams.probing` is the
+closed-loop configuration (sliding blocks, residual weighting, drift with the block's
+fundamental); measured results and limits: docs/drivers.md.
+
 How the controller uses it
 --------------------------
 Call :meth:`SteeringIdentifier.update` at every measurement (the simulator's fine step
@@ -203,13 +217,27 @@ class IdentificationParams:
     """``"probe"``: length of one demodulation block [s] (a whole number of periods of
     both tones: 2.5 s is 2 and 4 periods of 0.8 and 1.6 Hz)."""
     residual_max: float = 0.1
-    """``"probe"``: a block is used only if the wheel motion its fit (tones plus a
-    quadratic drift) leaves unexplained has an RMS of at most this fraction of the first
-    tone's amplitude [-]: the driver did something else during the block."""
+    """``"probe"``: a block is used only if the wheel motion its fit (tones plus a drift,
+    see ``drift_fundamental``) leaves unexplained has an RMS of at most this fraction of
+    the first tone's amplitude [-]: the driver did something else during the block."""
     blocks_min: int = 3
-    """``"probe"``: ``confident`` after this many usable blocks [-]."""
+    """``"probe"``: ``confident`` after usable blocks covering this many block lengths of
+    data [-] (with overlapping blocks, ``blocks_min * block_time / block_hop`` blocks)."""
     block_forgetting: float = 0.9
-    """``"probe"``: weight of the earlier blocks' sums, per new usable block [-]."""
+    """``"probe"``: weight of the earlier blocks' sums, per block length of new usable
+    data [-] (per new block when ``block_hop == block_time``)."""
+    block_hop: float = 0.0
+    """``"probe"``: a block is demodulated every ``block_hop`` [s] over the last
+    ``block_time`` of contiguous data (sliding, overlapping blocks), so no probe data is
+    lost to where a block happens to start; 0 (or ``block_time``): back-to-back blocks."""
+    drift_fundamental: bool = False
+    """``"probe"``: the drift model of a block is a quadratic plus a sinusoid at the block's
+    fundamental frequency ``1 / block_time`` (0.4 Hz for 2.5 s), not the quadratic alone
+    (the driver's lane keeping moves the wheel slowly but not quadratically) [-]."""
+    residual_weighting: bool = False
+    """``"probe"``: weight each usable block's phasors by ``1 / max(r, 0.01)^2``, ``r`` its
+    unexplained wheel motion relative to the first tone's response, so a block in which
+    the driver moved the wheel counts less instead of all or nothing [-]."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -246,6 +274,14 @@ class IdentificationParams:
             if not (isinstance(self.blocks_min, int) and self.blocks_min >= 1):
                 raise ValueError(f"IdentificationParams.blocks_min = {self.blocks_min!r}: "
                                  "expected an integer >= 1")
+            if self.drift_fundamental and min(
+                    abs(self.block_time * f - 1.0)
+                    for f in (self.probe_frequency, self.probe_frequency_2)) < 1e-6:
+                raise ValueError("IdentificationParams.drift_fundamental: the block's "
+                                 "fundamental 1 / block_time is one of the probe's tones")
+            if not 0.0 <= self.block_hop <= self.block_time:
+                raise ValueError(f"IdentificationParams.block_hop = {self.block_hop!r}: "
+                                 "expected 0 (back-to-back blocks) up to block_time")
             if not 0.0 < self.block_forgetting <= 1.0:
                 raise ValueError("IdentificationParams.block_forgetting = "
                                  f"{self.block_forgetting!r}: expected 0 < value <= 1")
@@ -279,10 +315,15 @@ class IdentificationParams:
         """The closed-loop configuration: the ``"probe"`` method with a two-tone probe of
         ``amplitude`` [Nm] (0: no probe, so nothing is learned and the prior is kept) at
         0.8 and 1.6 Hz, learning only while ``|tau_c|`` stays within the probe (no
-        intervention) and 2 s after an intervention. Prior from ``p``; ``kw`` override."""
+        intervention) and 2 s after an intervention, from 2.5 s blocks sliding by 0.5 s,
+        weighted by their residual (blocks with up to 30 % unexplained wheel motion
+        count, less; drift: quadratic plus the block's fundamental), confident once the
+        running fits of one block length (5 blocks) agree within 10 %. Prior from ``p``;
+        ``kw`` override."""
         base = dict(method="probe", probe_amplitude=amplitude, probe_frequency=0.8,
                     probe_frequency_2=1.6, tau_c_min=0.0, tau_c_max=amplitude + 0.05,
-                    quiet_time=2.0)
+                    quiet_time=2.0, block_hop=0.5, residual_weighting=True,
+                    residual_max=0.3, blocks_min=1, drift_fundamental=True)
         base.update(kw)
         return cls.from_steering(p, **base)
 
@@ -377,12 +418,18 @@ class _ProbeResponse:
     (7') says is ``k_eq - J_eq w^2 + j b_eq w`` (the driver's intent, uncorrelated with
     the probe, is left in the drift and the residual). A block whose residual is large
     is dropped; usable blocks are summed (``sum TAU TH*`` over ``sum |TH|^2`` per tone,
-    earlier blocks weighted down by ``block_forgetting``).
+    earlier blocks weighted down by ``block_forgetting``, each optionally weighted by its
+    residual). With ``block_hop`` below ``block_time`` the blocks slide over the
+    contiguous data: a block ends every ``block_hop``.
     """
 
     def __init__(self, params: IdentificationParams) -> None:
         self.p = params
         self.w = 2.0 * math.pi * np.array([params.probe_frequency, params.probe_frequency_2])
+        self.hop = params.block_hop if params.block_hop > 0.0 else params.block_time
+        # Blocks overlap by block_time - hop: count (and forget) per block length of data.
+        self.blocks_needed = max(1, round(params.blocks_min * params.block_time / self.hop))
+        self.lam = params.block_forgetting ** (self.hop / params.block_time)
         self.reset()
 
     def reset(self) -> None:
@@ -393,45 +440,58 @@ class _ProbeResponse:
         self.abort()
 
     def abort(self) -> None:
-        """Drop the block in progress (the gate closed)."""
-        self._t0: float | None = None
-        self._A = np.zeros((7, 7))
-        self._b = np.zeros((7, 2))
-        self._yy = 0.0
-        self._n = 0
+        """Drop the data in progress (the gate closed): blocks are contiguous."""
+        self._buf: list[tuple[float, float, float]] = []
+        self._next: float | None = None  # end time of the next block [s]
 
     def add(self, t_mid: float, theta: float, tau_c: float) -> np.ndarray | None:
         """One sample at interval midpoint ``t_mid`` [s]; the running fit ``[J, b, k]``
         when this sample completed a usable block, else None."""
-        if self._t0 is None:
-            self._t0 = t_mid
-        tau = t_mid - self._t0
-        wt = self.w * t_mid
-        phi = np.array([math.cos(wt[0]), math.sin(wt[0]), math.cos(wt[1]), math.sin(wt[1]),
-                        1.0, tau, tau * tau])
-        self._A += np.outer(phi, phi)
-        self._b += np.outer(phi, (theta, tau_c))
-        self._yy += theta * theta
-        self._n += 1
-        if tau < self.p.block_time - 1e-9:
+        T = self.p.block_time
+        if self._next is None:
+            self._next = t_mid + T
+        self._buf.append((t_mid, theta, tau_c))
+        if t_mid < self._next - 1e-9:
             return None
-        A, b, yy, n = self._A, self._b, self._yy, self._n
-        self.abort()
+        self._next = t_mid + self.hop
+        data = np.array(self._buf)
+        data = data[data[:, 0] >= t_mid - T - 1e-9]  # the last block_time of data
+        self._buf = [tuple(r) for r in data[data[:, 0] >= t_mid - T + self.hop - 1e-9]] \
+            if self.hop < T else []
+        t = data[:, 0]
+        tau = t - t[0]
+        wt = np.outer(t, self.w)
+        Phi = np.column_stack([np.cos(wt[:, 0]), np.sin(wt[:, 0]), np.cos(wt[:, 1]),
+                               np.sin(wt[:, 1]), np.ones_like(t), tau, tau * tau])
+        if self.p.drift_fundamental:
+            # The driver's slow lane-keeping motion (a weave after he yields) is not
+            # quadratic over a block; its component at the block's fundamental is
+            # orthogonal to the tones over the block, so modelling it leaves their
+            # phasors alone but keeps the block from counting as disturbed.
+            wf = 2.0 * math.pi * tau / T
+            Phi = np.column_stack([Phi, np.cos(wf), np.sin(wf)])
         try:
-            c = np.linalg.solve(A, b)
+            c = np.linalg.lstsq(Phi, data[:, 1:], rcond=None)[0]
         except np.linalg.LinAlgError:
             return None
-        res2 = max(yy - 2.0 * c[:, 0] @ b[:, 0] + c[:, 0] @ A @ c[:, 0], 0.0) / n
+        res = math.sqrt(float(np.mean((data[:, 1] - Phi @ c[:, 0]) ** 2)))
         TH = c[[0, 2], 0] - 1j * c[[1, 3], 0]
         TA = c[[0, 2], 1] - 1j * c[[1, 3], 1]
-        if not (abs(TH[0]) > 0.0 and math.sqrt(res2) <= self.p.residual_max * abs(TH[0])):
-            return None  # no probe response, or the driver moved the wheel meanwhile
-        lam = self.p.block_forgetting
-        self.S_tt = lam * self.S_tt + np.abs(TH) ** 2
-        self.S_at = lam * self.S_at + TA * np.conj(TH)
+        # The probe must have run through the block (each tone is half the amplitude; a
+        # pause leaves less), and the wheel must have answered it at both tones.
+        if not (np.all(np.abs(TA) >= 0.25 * self.p.probe_amplitude) and np.all(np.abs(TH) > 0.0)
+                and np.all(np.isfinite(TA)) and np.all(np.isfinite(TH))):
+            return None
+        if not res <= self.p.residual_max * abs(TH[0]):
+            return None  # the driver moved the wheel meanwhile
+        # Residual weighting: the driver's own wheel motion in a block is noise on its
+        # phasors, so weight by its inverse variance (floor 1 % of the response: noise).
+        g = 1.0 / max(res / abs(TH[0]), 0.01) ** 2 if self.p.residual_weighting else 1.0
+        self.S_tt = self.lam * self.S_tt + g * np.abs(TH) ** 2
+        self.S_at = self.lam * self.S_at + g * TA * np.conj(TH)
         self.n_blocks += 1
         fit = self.fit()
-        self.fits = (self.fits + [fit])[-self.p.blocks_min:]
+        self.fits = (self.fits + [fit])[-self.blocks_needed:]
         return fit
 
     def fit(self) -> np.ndarray:
@@ -583,7 +643,8 @@ class SteeringIdentifier:
         # Confident after blocks_min usable blocks whose running fits agree within 10 %:
         # one block's fit can still carry a driver's correction the residual test missed.
         spread = (fits.max(axis=0) - fits.min(axis=0)) / self._prior
-        self._confident = (self._probe.n_blocks >= p.blocks_min and np.all(np.isfinite(fit))
+        self._confident = (self._probe.n_blocks >= self._probe.blocks_needed
+                           and np.all(np.isfinite(fit))
                            and bool(np.all(spread <= 0.1)))
         if self._confident:
             self._target = np.clip(fit, p.lower, p.upper)
