@@ -84,7 +84,7 @@ from ..params import (
 )
 from ..state import NX, NXI, Command, Observation, StepInfo, X
 from .constraints import lateral_bounds
-from .fallback import WarmPlan, attempt_solve, guard_moves, ramp_to_zero
+from .fallback import MoveGuard, WarmPlan, attempt_solve, guard_moves, ramp_to_zero
 from .rti import CondensedRTI
 
 __all__ = ["AngleMPCParams", "AngleMPC"]
@@ -234,13 +234,14 @@ class AngleMPC:
         self.safety, self.road, self.idm, self.angle = safety, road, idm, angle
         self.fail_hook = fail_hook
         self._solver = _AngleRTI(vehicle, mpc, angle, sqp_steps)
+        self._moves = MoveGuard(mpc)
         self._plan = WarmPlan(mpc.N, mpc.moves_per_solve)  # [v_0..v_{N-1}, eps] [rad, m]
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan, the warm start and the last move (a new run)."""
         self._plan.clear()
-        self._last_move = 0.0
+        self._moves.reset()
         self._solver.reset()  # a fresh QP memory, so that runs are bit-identical
 
     # -- the low-level torque loop -------------------------------------------------------
@@ -286,11 +287,10 @@ class AngleMPC:
         """
         mp, ap, sp = self.mpc, self.angle, self.steering
         N, m = mp.N, mp.moves_per_solve
-        u_prev = obs.tau_applied if math.isfinite(obs.tau_applied) else self._last_move
+        u_prev = self._moves.previous(obs)
         if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
             self._plan.clear()
-            return self._finish(ramp_to_zero(u_prev, m, mp), u_prev,
-                                StepInfo("inactive", message="assistance switched off"))
+            return self._moves.switched_off(u_prev)
 
         zeta0 = np.asarray(obs.state, dtype=float)
         theta, theta_dot = float(zeta0[X.THETA]), float(zeta0[X.THETA_DOT])
@@ -321,7 +321,7 @@ class AngleMPC:
                     "fallback-ramp", iterations=res.iterations, slack=math.nan,
                     solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max,
                     message=f"{failure}; no previous plan left, ramping to zero torque")
-                return self._finish(ramp_to_zero(u_prev, m, mp), u_prev, info)
+                return self._moves.ramp(u_prev, info)
             V = self._plan.w[:N].copy()
             xi_plan = np.asarray(self._solver.rollout(zeta0[:NXI], delta_drv, V, kappa)).T
             status = "fallback-shift"
@@ -341,9 +341,5 @@ class AngleMPC:
         plan_x[1:, X.THETA_DOT] = np.diff(np.concatenate([[theta], theta_ref])) / mp.Ts
         info = StepInfo(status, solve_ms=solve_ms, ey_min=b.ey_min, ey_max=b.ey_max,
                         plan_u=plan_u, plan_x=plan_x, **kw)
-        return self._finish(plan_u[:m], u_prev, info)
+        return self._moves.finish(plan_u[:m], u_prev, info)
 
-    def _finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
-        moves = guard_moves(moves, u_prev, self.mpc)  # whatever came before, the limits hold
-        self._last_move = float(moves[-1])
-        return Command(moves=moves, dt=self.mpc.Ts, info=info)

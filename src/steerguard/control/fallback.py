@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import MPCParams
+from ..state import Command, Observation, StepInfo
 
-__all__ = ["SolveResult", "WarmPlan", "attempt_solve", "guard_moves", "ramp_to_zero",
-           "shift_plan"]
+__all__ = ["MoveGuard", "SolveResult", "WarmPlan", "attempt_solve", "guard_moves",
+           "ramp_to_zero", "shift_plan"]
 
 
 @dataclass
@@ -148,3 +149,42 @@ class WarmPlan:
             return True
         self.clear()
         return False
+
+
+class MoveGuard:
+    """The frame of every MPC step: which input was applied last (13f), zero torque when
+    switched off, and the final clip of whatever the step produced.
+
+    Parameters
+    ----------
+    mpc : MPCParams
+        Limits (13c), (13d), the move length Ts and the moves per solve.
+    """
+
+    def __init__(self, mpc: MPCParams) -> None:
+        self.mpc = mpc
+        self.last_move = 0.0
+        """The last move returned [Nm]."""
+
+    def reset(self) -> None:
+        """A new run: nothing applied yet."""
+        self.last_move = 0.0
+
+    def previous(self, obs: Observation) -> float:
+        """u_{-1} [Nm]: the torque the EPS reports applying, else our own last move."""
+        return obs.tau_applied if math.isfinite(obs.tau_applied) else self.last_move
+
+    def finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
+        """Clip ``moves`` [Nm] to the limits from ``u_prev`` and wrap them in a Command."""
+        moves = guard_moves(moves, u_prev, self.mpc)  # whatever came before, the limits hold
+        self.last_move = float(moves[-1])
+        return Command(moves=moves, dt=self.mpc.Ts, info=info)
+
+    def ramp(self, u_prev: float, info: StepInfo) -> Command:
+        """Ramp from ``u_prev`` [Nm] toward zero within the rate limit."""
+        return self.finish(ramp_to_zero(u_prev, self.mpc.moves_per_solve, self.mpc), u_prev,
+                           info)
+
+    def switched_off(self, u_prev: float) -> Command:
+        """The first branch of every step: assistance off -> let go, within the rate limit."""
+        return self.ramp(u_prev, StepInfo("inactive", message="assistance switched off"))

@@ -38,7 +38,7 @@ from ..params import (
 )
 from ..state import NX, Command, Observation, StepInfo, X
 from .constraints import lateral_bounds
-from .fallback import SolveResult, WarmPlan, attempt_solve, guard_moves, ramp_to_zero, shift_plan
+from .fallback import MoveGuard, SolveResult, WarmPlan, attempt_solve, shift_plan
 from .identification import IdentificationParams, SteeringEstimate, SteeringIdentifier
 from .intent import IntentEstimator, IntentParams
 from .ocp import CondensedOCP, build_ocp
@@ -225,13 +225,14 @@ class TorqueMPC:
         self.ocp = build_ocp(vehicle, steering, mpc)
         self._solver = _rti_solver(self.ocp, sqp_steps) if solver == "rti" else _ExactSolver(
             self.ocp)
+        self._moves = MoveGuard(mpc)
         self._plan = WarmPlan(mpc.N, mpc.moves_per_solve)
         self.reset()
 
     def reset(self) -> None:
         """Forget the plan, the warm start and the last move (a new run)."""
         self._plan.clear()
-        self._last_move = 0.0
+        self._moves.reset()
         self._solver.reset()  # RTI: a fresh QP memory, so that runs are bit-identical
         reset_hook = getattr(self.fail_hook, "reset", None)
         if reset_hook is not None:  # a seeded fault injector restarts its sequence per run
@@ -300,8 +301,7 @@ class TorqueMPC:
             # No measurement hook in this loop: learn from the observation itself.
             s = np.asarray(obs.state, dtype=float)
             self.observe(obs.t, float(s[X.THETA]), float(s[X.THETA_DOT]),
-                         obs.tau_applied if math.isfinite(obs.tau_applied)
-                         else self._last_move, obs.tau_d, float(s[X.VX]))
+                         self._moves.previous(obs), obs.tau_d, float(s[X.VX]))
         est = self.estimate
         model = self.steering if est is None else est
         if self._intent is not None and model is not self._model:
@@ -320,11 +320,6 @@ class TorqueMPC:
         return model, w
 
     # -- helpers -------------------------------------------------------------------------
-
-    def _finish(self, moves: np.ndarray, u_prev: float, info: StepInfo) -> Command:
-        moves = guard_moves(moves, u_prev, self.mpc)  # whatever came before, the limits hold
-        self._last_move = float(moves[-1])
-        return Command(moves=moves, dt=self.mpc.Ts, info=info)
 
     # -- the step ------------------------------------------------------------------------
 
@@ -345,12 +340,11 @@ class TorqueMPC:
         """
         mp = self.mpc
         N, m = mp.N, mp.moves_per_solve
-        u_prev = obs.tau_applied if math.isfinite(obs.tau_applied) else self._last_move
+        u_prev = self._moves.previous(obs)
         if not obs.active:  # zero torque first: switched off -> let go, within the rate limit
             self._plan.clear()
             self._last_probe = 0.0
-            return self._finish(ramp_to_zero(u_prev, m, mp), u_prev,
-                                StepInfo("inactive", message="assistance switched off"))
+            return self._moves.switched_off(u_prev)
 
         zeta0 = np.asarray(obs.state, dtype=float)
         b = lateral_bounds(
@@ -384,7 +378,7 @@ class TorqueMPC:
                 plan_x=plan_x, message=res.message,
             )
             self._last_probe = float(probe[-1])
-            return self._finish(w[:m] + probe, u_prev, info)
+            return self._moves.finish(w[:m] + probe, u_prev, info)
 
         # Fallback: the previous plan shifted by the moves applied since, while it lasts.
         if self._plan.fall_back():
@@ -397,11 +391,11 @@ class TorqueMPC:
                 plan_x=plan_x, message=f"{failure}; applying the shifted previous plan",
             )
             self._last_probe = float(probe[-1])
-            return self._finish(plan_u[:m] + probe, u_prev, info)
+            return self._moves.finish(plan_u[:m] + probe, u_prev, info)
         self._last_probe = 0.0
         info = StepInfo(
             "fallback-ramp", iterations=res.iterations, slack=float("nan"), solve_ms=solve_ms,
             ey_min=b.ey_min, ey_max=b.ey_max,
             message=f"{failure}; no previous plan left, ramping to zero torque",
         )
-        return self._finish(ramp_to_zero(u_prev, m, mp), u_prev, info)
+        return self._moves.ramp(u_prev, info)
