@@ -120,12 +120,10 @@ def lateral_bounds(
     w, wc, mg = road.lane_width, vehicle.width, safety.margin
     home = lane_of(road, ey0)
     s_ev = s0 + Ts * vx0 * np.arange(N + 1)  # constant speed (SPEC section 9)
-    home_lane_ev = home if safety.tv_yields_to_ev else None
+    # The paper's variant predicts the TVs with the EV (at constant speed) as a leader.
+    ev = dict(ev_s=s0, ev_v=vx0, ev_lane=home) if safety.tv_yields_to_ev else {}
     s_tv, v_tv = predict_targets(
-        targets, N, Ts, idm, vehicle.length,
-        ev_s=s0 if safety.tv_yields_to_ev else None,
-        ev_v=vx0 if safety.tv_yields_to_ev else None,
-        ev_lane=home_lane_ev,
+        targets, N, Ts, idm, vehicle.length, **ev,
     )
     lanes = np.array([t.lane for t in targets], dtype=int)
     d_rear, d_front = box_extent(v_tv, vx0, safety)
