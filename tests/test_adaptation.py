@@ -15,7 +15,7 @@ from steerguard.params import SteeringParams
 from steerguard.scenario import ScenarioError, load_scenario, run_scenario, scenario_from_dict
 from steerguard.scenario.schema import scenario_to_dict
 from steerguard.sim import simulate
-from steerguard.sim.driver import DriverParams
+from steerguard.sim.driver import PERCEIVING, DriverParams
 from steerguard.state import NX, X
 
 
@@ -139,13 +139,12 @@ def test_probe_is_bounded_and_limits_hold():
 
 # -- identification by probing (issue 6 must-show, measured in docs/drivers.md) ----------
 
-_PERCEIVING = dict(lk_delay=0.2, lk_lag=0.1, lk_threshold_ey=0.02, lk_threshold_rate=0.02)
 
 
 def _probed(mult, probe=0.2, keep_lane=False):
     eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
     sc = load_scenario("paper")
-    d = dataclasses.replace(sc.driver, J=eq[0] - 0.05, b=eq[1] - 0.5, k=eq[2], **_PERCEIVING)
+    d = dataclasses.replace(sc.driver, J=eq[0] - 0.05, b=eq[1] - 0.5, k=eq[2], **PERCEIVING)
     extra = {}
     if keep_lane:
         d, extra = dataclasses.replace(d, maneuver="keep-lane"), {"targets": ()}
@@ -154,12 +153,16 @@ def _probed(mult, probe=0.2, keep_lane=False):
     return eq, s, np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
 
 
-@pytest.mark.parametrize("mult", [[0.65, 0.65, 0.65], [1.4, 1.4, 1.4], [0.6, 1.32, 0.67]],
-                         ids=["all -35%", "all +40%", "-40/+32/-33%"])
+@pytest.mark.parametrize("mult", [[0.65, 0.65, 0.65], [1.4, 1.4, 1.4], [0.6, 1.32, 0.67],
+                                  [1.4, 0.7, 1.35], [1.5, 0.5, 1.3], [0.59, 0.63, 1.46]],
+                         ids=["all -35%", "all +40%", "-40/+32/-33%", "+40/-30/+35%",
+                              "+50/-50/+30%", "-41/-37/+46%"])
 def test_probe_identifies_drivers_30_to_50_percent_off_in_the_paper_case(mult):
-    # Sliding, residual-weighted 2.5 s blocks after the driver settles from his yield
-    # (back-to-back blocks left all +40 % 10-12 % low and kept the prior for the mixed
-    # driver). Lightly damped drivers are not identified in 20 s: docs/drivers.md.
+    # Sliding 2.5 s blocks weighted by the driver's own steering in them, after he
+    # settles from his yield. The lightly damped drivers (b -30 %, -50 %) were not
+    # identified before the perceiving driver's slower lane keeping (they weaved) and
+    # the drift weighting; soft drivers (k -40 %) still miss by 10-25 % in k (the stiff
+    # side): docs/drivers.md.
     eq, s, est = _probed(mult)
     assert np.all(np.abs(est / eq - 1.0) < 0.10), est
     assert not s["collision"] and s["limit_violations"] == 0

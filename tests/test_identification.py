@@ -272,3 +272,31 @@ def test_probe_method_on_synthetic_data_with_an_uncorrelated_intent():
     assert np.all(np.abs(rel_err(ident.estimate, truth)) < 0.10)
     values = np.array([[e.J_eq, e.b_eq, e.k_eq] for e in history])
     assert np.all(values >= params.lower - 1e-12) and np.all(values <= params.upper + 1e-12)
+
+
+def test_drift_weighting_discounts_a_driver_who_steers_and_answers_the_probe():
+    # For the first 12 s the driver corrects his lane (a slow steering sine) and, doing
+    # so, answers the probe through the car: his intent follows the probe's own wheel
+    # motion, which is coherent with the probe, so the residual cannot show it and it
+    # makes the arms look softer. Then he is quiet. Weighting the blocks by the driver's
+    # drift as well lets the quiet blocks decide.
+    truth = CASES["all +40%"]
+    base = IdentificationParams.probing(amplitude=0.2)
+    probe = SteeringIdentifier(base).probe_torque
+    gain = 0.15 / abs(truth[2] - truth[0] * (2 * math.pi * 0.8) ** 2
+                      + 2j * math.pi * 0.8 * truth[1])  # rad of intent per Nm of probe
+
+    def intent(t):
+        if t >= 12.0:
+            return 0.0, 0.0
+        slow = 0.03 * math.sin(1.2 * t), 0.036 * math.cos(1.2 * t)
+        tp = t - 0.25  # he answers what he saw a moment ago
+        rate = (probe(tp + 1e-4) - probe(tp - 1e-4)) / 2e-4
+        return slow[0] + gain * probe(tp), slow[1] + gain * rate
+
+    data = simulate(truth, torque=probe, T=20.0, noise=(2e-4, 1e-3), intent=intent)
+    errors = {}
+    for weighted in (False, True):
+        ident, _ = run(data, dataclasses.replace(base, drift_weighting=weighted))
+        errors[weighted] = np.abs(rel_err(ident.estimate, truth)).max()
+    assert errors[True] < 0.05 and errors[True] < 0.5 * errors[False], errors

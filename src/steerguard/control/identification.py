@@ -239,6 +239,16 @@ class IdentificationParams:
     unexplained wheel motion relative to the first tone's response, so a block in which
     the driver moved the wheel counts less instead of all or nothing [-]."""
 
+    drift_weighting: bool = False
+    """``"probe"``, with ``residual_weighting``: count the block's drift (the driver's own
+    slow steering, less its mean) as unexplained motion in its weight too [-]. A driver
+    who corrects his lane during a block also answers the probe through the car's
+    motion, coherently (so not in the residual), lowering the apparent k_eq and b_eq by
+    5-10 % (measured, docs/drivers.md); quiet blocks then count most."""
+    agree_fits: int = 0
+    """``"probe"``: ``confident`` needs the latest this many running fits to agree within
+    10 % [-]; 0: one block length's worth (``blocks_min * block_time / block_hop``)."""
+
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"IdentificationParams.method = {self.method!r}: expected one "
@@ -282,6 +292,9 @@ class IdentificationParams:
             if not 0.0 <= self.block_hop <= self.block_time:
                 raise ValueError(f"IdentificationParams.block_hop = {self.block_hop!r}: "
                                  "expected 0 (back-to-back blocks) up to block_time")
+            if not (isinstance(self.agree_fits, int) and self.agree_fits >= 0):
+                raise ValueError(f"IdentificationParams.agree_fits = {self.agree_fits!r}: "
+                                 "expected an integer >= 0")
             if not 0.0 < self.block_forgetting <= 1.0:
                 raise ValueError("IdentificationParams.block_forgetting = "
                                  f"{self.block_forgetting!r}: expected 0 < value <= 1")
@@ -316,14 +329,16 @@ class IdentificationParams:
         ``amplitude`` [Nm] (0: no probe, so nothing is learned and the prior is kept) at
         0.8 and 1.6 Hz, learning only while ``|tau_c|`` stays within the probe (no
         intervention) and 2 s after an intervention, from 2.5 s blocks sliding by 0.5 s,
-        weighted by their residual (blocks with up to 30 % unexplained wheel motion
-        count, less; drift: quadratic plus the block's fundamental), confident once the
-        running fits of one block length (5 blocks) agree within 10 %. Prior from ``p``;
-        ``kw`` override."""
+        weighted by their unexplained wheel motion and their drift (blocks with up to
+        30 % unexplained motion count; drift: quadratic plus the block's fundamental),
+        confident once the latest 3 running fits agree within 10 %, the output filtered
+        with 0.3 s. Prior from ``p``; ``kw`` override. Measured on 56 simulated drivers
+        30-50 % off: docs/drivers.md."""
         base = dict(method="probe", probe_amplitude=amplitude, probe_frequency=0.8,
                     probe_frequency_2=1.6, tau_c_min=0.0, tau_c_max=amplitude + 0.05,
                     quiet_time=2.0, block_hop=0.5, residual_weighting=True,
-                    residual_max=0.3, blocks_min=1, drift_fundamental=True)
+                    residual_max=0.3, blocks_min=1, drift_fundamental=True,
+                    drift_weighting=True, agree_fits=3, output_time=0.3)
         base.update(kw)
         return cls.from_steering(p, **base)
 
@@ -428,7 +443,8 @@ class _ProbeResponse:
         self.w = 2.0 * math.pi * np.array([params.probe_frequency, params.probe_frequency_2])
         self.hop = params.block_hop if params.block_hop > 0.0 else params.block_time
         # Blocks overlap by block_time - hop: count (and forget) per block length of data.
-        self.blocks_needed = max(1, round(params.blocks_min * params.block_time / self.hop))
+        self.blocks_needed = params.agree_fits or max(
+            1, round(params.blocks_min * params.block_time / self.hop))
         self.lam = params.block_forgetting ** (self.hop / params.block_time)
         self.reset()
 
@@ -486,6 +502,13 @@ class _ProbeResponse:
             return None  # the driver moved the wheel meanwhile
         # Residual weighting: the driver's own wheel motion in a block is noise on its
         # phasors, so weight by its inverse variance (floor 1 % of the response: noise).
+        if self.p.drift_weighting:
+            # A driver who steers during the block (the drift) is one who may also answer
+            # the probe, through the car's motion he corrects: his answer is coherent with
+            # the probe, so the residual cannot show it, and it lowers the apparent k and
+            # b. Count the drift (less its mean, a steady intent) as unexplained too.
+            drift = Phi[:, 4:] @ c[4:, 0]
+            res = math.hypot(res, float(np.std(drift)))
         g = 1.0 / max(res / abs(TH[0]), 0.01) ** 2 if self.p.residual_weighting else 1.0
         self.S_tt = self.lam * self.S_tt + g * np.abs(TH) ** 2
         self.S_at = self.lam * self.S_at + g * TA * np.conj(TH)
@@ -643,8 +666,8 @@ class SteeringIdentifier:
         # Confident after blocks_min usable blocks whose running fits agree within 10 %:
         # one block's fit can still carry a driver's correction the residual test missed.
         spread = (fits.max(axis=0) - fits.min(axis=0)) / self._prior
-        self._confident = (self._probe.n_blocks >= self._probe.blocks_needed
-                           and np.all(np.isfinite(fit))
+        enough = self._probe.n_blocks >= self._probe.blocks_needed
+        self._confident = (enough and np.all(np.isfinite(fit))
                            and bool(np.all(spread <= 0.1)))
         if self._confident:
             self._target = np.clip(fit, p.lower, p.upper)

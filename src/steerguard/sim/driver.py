@@ -74,7 +74,16 @@ from ..road import lane_of
 from ..state import X
 from .plant import ArmImpedance, Plant, PlantParams
 
-__all__ = ["DriverParams", "Driver", "arm_impedance", "calibrate_amplitude"]
+__all__ = ["DriverParams", "Driver", "PERCEIVING", "arm_impedance", "calibrate_amplitude"]
+
+PERCEIVING = {"lk_delay": 0.2, "lk_lag": 0.1, "lk_threshold_ey": 0.02,
+              "lk_threshold_rate": 0.02, "lk_bandwidth": 0.5}
+"""The perceiving driver (``DriverParams(**PERCEIVING)``, or these ``[driver]`` keys): a
+0.2 s delay, a 0.1 s neuromuscular lag, dead bands of 2 cm and 2 cm/s, and a lane-keeping
+loop of 0.5 rad/s, slower than the default 0.8 rad/s as a driver with a delay closes a
+slower loop (McRuer's crossover model): with 0.8 rad/s and the delay, lightly damped arms
+(b_eq -50 %) weaved the wheel by +-1.3 rad for 16 s after the paper case's intervention
+(measured). The driver the identification is measured with (docs/drivers.md)."""
 
 MANEUVERS = ("keep-lane", "lane-change")
 DIRECTIONS = ("left", "right")
