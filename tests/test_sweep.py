@@ -216,6 +216,9 @@ def test_classification_against_the_unassisted_twin():
     assert classify(_row(box_entry=True), _row(), p) == "induced"
     assert classify(acted, _row(min_distance_m=0.3), p) == "marginal"
     assert classify(acted, close, ClassifyParams(margin_m=1.0)) == "needless"
+    # An identification probe (0.2 Nm, summary key probe_nm) is not an intervention.
+    assert classify(_row(max_abs_torque_nm=0.2, probe_nm=0.2), _row(), p) == "quiet"
+    assert classify(_row(max_abs_torque_nm=0.3, probe_nm=0.2), _row(), p) == "needless"
 
 
 def test_failure_causes_from_measured_quantities():
@@ -413,3 +416,43 @@ def test_report_lists_variants_compares_controllers_and_explains_induced_cases(t
     assert "| rti-x | all | 1/1 (100.0%) | 0 | 2 | 5 / 5 |" in text
     assert "1 of 1 induced runs (1 distinct cases) are lane changes the unassisted EV " \
            "completed" in text and "median depth 0.16 m" in text
+
+
+def test_report_compares_each_controller_with_the_baseline_case_by_case(tmp_path):
+    import csv
+    import json
+
+    from steerguard.analysis.report import write_report
+
+    (tmp_path / "sweep.json").write_text(json.dumps({
+        "hash": "0" * 64, "name": "t", "source": "t.toml", "n_cases": 2,
+        "controllers": ["a", "b", "none"], "keys": ["ego.speed"],
+        "report": {"baseline": "a", "lane_bound_m": 0.77}, "variants": {}}))
+    safe = {"collision": False, "box_entry": False, "min_distance_m": 3.0,
+            "max_abs_torque_nm": 0.0, "limit_violations": 0, "max_ey_m": 0.1}
+    rows = [  # case 0 needs it: a leaves the lane into the box, b holds it; case 1 safe
+        {"case": 0, "controller": "none", **safe, "box_entry": True, "max_ey_m": 3.4},
+        {"case": 0, "controller": "a", **safe, "box_entry": True, "max_ey_m": 0.95,
+         "max_abs_torque_nm": 3.5},
+        {"case": 0, "controller": "b", **safe, "max_ey_m": 0.7, "max_abs_torque_nm": 3.0},
+        {"case": 1, "controller": "none", **safe},
+        {"case": 1, "controller": "a", **safe},
+        {"case": 1, "controller": "b", **safe, "max_abs_torque_nm": 1.0},  # needless
+    ]
+    cols = list(dict.fromkeys(["case", "controller", "ego.speed", "error",
+                               *(k for r in rows for k in r)]))
+    with (tmp_path / "results.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, cols, lineterminator="\n")
+        w.writeheader()
+        w.writerows({**r, "ego.speed": 10.0} for r in rows)
+    text = write_report(tmp_path, figures=True).read_text()
+    assert "## Against `a`, case by case" in text
+    assert "| a | None | 2 | 1 | 0 | 1 | 1 | 0.95 | 0 / 0 | 0 | 0 |" in text
+    assert "| b | None | 2 | 1 | 0 | 0 | 0 | 0.7 | 1 / 0 | 1 | 0 |" in text
+    assert (tmp_path / "paired-a.png").stat().st_size > 0
+
+
+def test_report_baseline_must_be_one_of_the_controllers():
+    d = {"base": "paper", "controllers": ["rti"], "report": {"baseline": "angle-mpc"}}
+    with pytest.raises(SweepError, match="report.baseline"):
+        sweep_from_dict(d, "s.toml")

@@ -169,6 +169,7 @@ def summarize(log: RunLog) -> dict:
         "min_ey_m": float(ey.min()),
         "intervention_start_s": float(t[act[0]]) if act.size else None,
         "max_abs_torque_nm": float(np.max(np.abs(tau))) if tau.size else 0.0,
+        "probe_nm": thr - INTERVENTION_NM,
         "max_abs_torque_rate_nm_s": rate,
         "box_intrusion_s": box_time,
         "solve_ms_median": None if no_solver else float(np.median(sm)),

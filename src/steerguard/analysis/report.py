@@ -20,7 +20,9 @@ from .sweep import (
     CAUSES,
     CLASSES,
     ClassifyParams,
+    acted,
     class_rows,
+    is_unsafe,
     read_results,
     time_to_entry,
 )
@@ -131,7 +133,7 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
           f"{params.margin_m:g} m or {params.margin_s:g} s at constant speeds of a box while in "
           f"a TV's lane, never within "
           f"{params.min_distance_m:g} m of a TV) and the assistance acted (|tau_c| > "
-          f"{params.action_nm:g} Nm); `quiet`: no action, both safe; `marginal`: unassisted "
+          f"{params.action_nm:g} Nm beyond an identification probe); `quiet`: no action, both safe; `marginal`: unassisted "
           "safe without that margin and the assistance acted; `induced`: unassisted safe, "
           "assisted unsafe.", ""]
 
@@ -190,6 +192,7 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
 
     md += _torque_table(ok, classes, head, group)
     md += _induced_section(ok, classes, keys, group)
+    md += _baseline_section(ok, classes, meta.get("report", {}), group)
 
     md += ["## Limits", "", "Share of runs that exceeded: ISO 11270 a_y 3 m/s^2 and jerk "
            "5 m/s^3 (filtered as the standard and UN R79 ask), the torque (5 Nm) and rate "
@@ -270,7 +273,7 @@ def _torque_table(rows: list[dict], classes: list[dict], head: list[dict],
         sel = [by[(c["case"], c["controller"])] for c in classes
                if c["controller"] == h["controller"]
                and (not group or twin[c["case"]].get(group) == h["group"])]
-        act = [r for r in sel if (r.get("max_abs_torque_nm") or 0.0) > ClassifyParams.action_nm]
+        act = [r for r in sel if acted(r)]
         cells = []
         for key, _ in TORQUE_KEYS:
             v = _values(act, key)
@@ -349,6 +352,87 @@ def _induced_section(rows: list[dict], classes: list[dict], keys: list[str],
                     "final lane", "cause"], body), "", *more]
 
 
+LANE_BOUND_M = 0.77
+"""Default ``[report] lane_bound_m``: e_y,max of (10) for the paper's 3.4 m lane and
+1.86 m car [m]; above it the car's body leaves its lane."""
+
+
+def _baseline_section(rows: list[dict], classes: list[dict], rep: dict,
+                      group: str | None) -> list[str]:
+    """``[report] baseline``: every controller against the baseline on the same cases:
+    in the cases that need the assistance (unassisted unsafe), collisions, box entries and
+    lane exceedances (``max_ey_m`` above ``lane_bound_m``); over all cases, needless
+    interventions and limit violations; and how often max e_y was lower or higher than
+    the baseline's in the same case."""
+    base = rep.get("baseline")
+    if not base:
+        return []
+    bound = float(rep.get("lane_bound_m", LANE_BOUND_M))
+    by = {(r["case"], r["controller"]): r for r in rows}
+    twin = {r["case"]: r for r in rows if r["controller"] == "none"}
+    cls = {(c["case"], c["controller"]): c["class"] for c in classes}
+    ctls = list(dict.fromkeys(r["controller"] for r in rows if r["controller"] != "none"))
+    levels = list(dict.fromkeys(t.get(group) for t in twin.values())) if group else [None]
+    body = []
+    for ctl in ctls:
+        for lev in levels:
+            cases = [c for c, t in twin.items() if (c, ctl) in by
+                     and (group is None or t.get(group) == lev)]
+            need = [c for c in cases if is_unsafe(twin[c])]
+            run = [by[(c, ctl)] for c in need]
+            diff = [by[(c, ctl)]["max_ey_m"] - by[(c, base)]["max_ey_m"] for c in need
+                    if (c, base) in by]
+            body.append([ctl, str(lev), str(len(cases)), str(len(need)),
+                         str(sum(bool(r.get("collision")) for r in run)),
+                         str(sum(bool(r.get("box_entry")) for r in run)),
+                         str(sum((r.get("max_ey_m") or 0.0) > bound for r in run)),
+                         _num(float(np.median([r["max_ey_m"] for r in run]))) if run else "-",
+                         f"{sum(d < -0.01 for d in diff)} / {sum(d > 0.01 for d in diff)}",
+                         str(sum(cls.get((c, ctl)) == "needless" for c in cases)),
+                         str(sum((by[(c, ctl)].get("limit_violations") or 0) > 0
+                                 for c in cases))])
+    return [f"## Against `{base}`, case by case", "",
+            "In the cases that need the assistance (unassisted unsafe): collisions, box "
+            f"entries, lane exceedances (max e_y above {bound:g} m: the body left its lane "
+            "toward the TV), the median max e_y, and in how many of them max e_y was more "
+            f"than 1 cm lower / higher than `{base}`'s; over all cases, needless "
+            "interventions and runs with monitor limit violations.", "",
+            _table(["controller", group or "group", "cases", "need it", "collisions",
+                    "box entries", "lane exceedances", "median max e_y [m]",
+                    f"max e_y lower / higher than {base}", "needless", "limit violations"],
+                   body), ""]
+
+
+def _paired_figure(folder: Path, rows: list[dict], base: str, group: str | None) -> Path:
+    """Max e_y of each controller against the baseline's, case by case (the cases that
+    need the assistance), one panel per controller."""
+    from matplotlib.figure import Figure
+
+    by = {(r["case"], r["controller"]): r for r in rows}
+    twin = {r["case"]: r for r in rows if r["controller"] == "none"}
+    need = [c for c, t in twin.items() if is_unsafe(t) and (c, base) in by]
+    ctls = [c for c in dict.fromkeys(r["controller"] for r in rows) if c not in ("none", base)]
+    fig = Figure(figsize=(4.2 * max(1, len(ctls)), 4.2), layout="constrained")
+    axs = np.atleast_1d(fig.subplots(1, max(1, len(ctls))))
+    levels = list(dict.fromkeys(twin[c].get(group) for c in need)) if group else [None]
+    for ax, ctl in zip(axs, ctls, strict=False):
+        for lev in levels:
+            cs = [c for c in need if (c, ctl) in by and (group is None or twin[c].get(group) == lev)]
+            ax.scatter([by[(c, base)]["max_ey_m"] for c in cs],
+                       [by[(c, ctl)]["max_ey_m"] for c in cs], s=14,
+                       label=str(lev) if lev is not None else None)
+        lo, hi = ax.get_xlim()
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.set_xlabel(f"max e_y, {base} [m]")
+        ax.set_ylabel(f"max e_y, {ctl} [m]")
+        ax.set_title(f"{ctl} vs {base} (below the line: lower)", fontsize=9)
+        if group:
+            ax.legend(fontsize=8, title=group, title_fontsize=8)
+    p = folder / f"paired-{base}.png"
+    fig.savefig(p, dpi=90)
+    return p
+
+
 def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) -> list[Path]:
     from matplotlib.figure import Figure
 
@@ -392,6 +476,8 @@ def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) ->
     p = folder / "distributions.png"
     fig.savefig(p, dpi=90)
     files.append(p)
+    if rep.get("baseline"):
+        files.append(_paired_figure(folder, rows, rep["baseline"], _group_key(meta)))
     return files
 
 

@@ -132,8 +132,10 @@ def is_unsafe(row: dict) -> bool:
 
 
 def acted(row: dict, p: ClassifyParams = ClassifyParams()) -> bool:
-    """The assistance applied more than ``p.action_nm`` at some step."""
-    return (row.get("max_abs_torque_nm") or 0.0) > p.action_nm
+    """The assistance applied more than ``p.action_nm`` at some step, beyond any
+    identification probe (``probe_nm``, at most 0.2 Nm, which is not an intervention)."""
+    return ((row.get("max_abs_torque_nm") or 0.0)
+            > p.action_nm + (row.get("probe_nm") or 0.0))
 
 
 def safe_with_margin(row: dict, p: ClassifyParams = ClassifyParams()) -> bool:

@@ -24,6 +24,8 @@ Schema (TOML; unknown keys are errors)::
     margin_m = 5.0                 # "safe with margin" thresholds of the classification
     margin_s = 1.0                 # (m, s, m), see steerguard.analysis.sweep.ClassifyParams
     min_distance_m = 0.5
+    baseline = "rti"               # compare every controller with this one, case by case
+    lane_bound_m = 0.77            # (a table and paired figures; lane exceedance: e_y above)
 
 A key is a dotted path into the scenario's TOML shape (:func:`scenario_to_dict` of the
 base), with a list index for targets: ``"ego.speed"``, ``"driver.behaviour"``,
@@ -70,7 +72,7 @@ __all__ = ["Sweep", "SweepCase", "SweepError", "ControllerVariant", "PRESETS", "
 
 _TOP = {"name", "description", "base", "controllers", "samples", "seed", "grid", "random",
         "report"}
-_REPORT = {"x", "y", "margin_m", "margin_s", "min_distance_m"}
+_REPORT = {"x", "y", "margin_m", "margin_s", "min_distance_m", "baseline", "lane_bound_m"}
 _VARIANT = {"name", "kind", "set"}
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
@@ -228,7 +230,8 @@ class Sweep:
     """Draws per grid point (1 without [random])."""
     seed: int = 0
     report: dict = field(default_factory=dict)
-    """The [report] table (x, y, margin_m, min_distance_m), as given."""
+    """The [report] table (x, y, margin_m, margin_s, min_distance_m, baseline,
+    lane_bound_m), as given."""
     description: str = ""
     source: str = "<dict>"
     """Where the sweep was read from."""
@@ -474,7 +477,10 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
         if ax in report and report[ax] not in varied:
             raise SweepError(f"{src}: report.{ax} = {report[ax]!r}: expected one of the "
                              f"varied keys ({', '.join(varied) or 'none'})")
-    for k in ("margin_m", "margin_s", "min_distance_m"):
+    if "baseline" in report and report["baseline"] not in [*names, "none"]:
+        raise SweepError(f"{src}: report.baseline = {report['baseline']!r}: expected one of "
+                         f"the controllers ({', '.join(names)})")
+    for k in ("margin_m", "margin_s", "min_distance_m", "lane_bound_m"):
         if k in report and not (_is_num(report[k]) and report[k] >= 0):
             raise SweepError(f"{src}: report.{k} = {report[k]!r}: expected a number >= 0")
 
