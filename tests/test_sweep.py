@@ -4,6 +4,7 @@ classification, and the new summary metrics."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -456,3 +457,10 @@ def test_report_baseline_must_be_one_of_the_controllers():
     d = {"base": "paper", "controllers": ["rti"], "report": {"baseline": "angle-mpc"}}
     with pytest.raises(SweepError, match="report.baseline"):
         sweep_from_dict(d, "s.toml")
+
+
+@pytest.mark.parametrize("path", sorted(Path(__file__).parents[1].glob("sweeps/*.toml")),
+                         ids=lambda p: p.name)
+def test_shipped_sweep_files_read(path):
+    sw = read_sweep(path)
+    assert sw.n_cases > 0
