@@ -378,8 +378,19 @@ def test_preset_rti_intent_meets_the_paper_checks_on_the_paper_case():
     assert s["limit_violations"] == 0
 
 
-def test_report_lists_variants_compares_controllers_and_explains_induced_cases(tmp_path):
+def _write_results(folder, rows):
+    """A results.csv of hand-made rows (one varied key, ego.speed = 10)."""
     import csv
+
+    cols = list(dict.fromkeys(["case", "controller", "ego.speed", "error",
+                               *(k for r in rows for k in r)]))
+    with (folder / "results.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, cols, lineterminator="\n")
+        w.writeheader()
+        w.writerows({**r, "ego.speed": 10.0} for r in rows)
+
+
+def test_report_lists_variants_compares_controllers_and_explains_induced_cases(tmp_path):
     import json
 
     from steerguard.analysis.report import write_report
@@ -406,12 +417,7 @@ def test_report_lists_variants_compares_controllers_and_explains_induced_cases(t
          "max_abs_torque_nm": 2.0, "max_abs_torque_rate_nm_s": 5.0, "rate_limit_s": 0.4,
          "peak_conflict_nm": 1.0, "torque_integral_nms": 1.0},
     ]
-    cols = list(dict.fromkeys(["case", "controller", "ego.speed", "error",
-                               *(k for r in rows for k in r)]))
-    with (tmp_path / "results.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, cols, lineterminator="\n")
-        w.writeheader()
-        w.writerows({**r, "ego.speed": 10.0} for r in rows)
+    _write_results(tmp_path, rows)
     text = write_report(tmp_path, figures=False).read_text()
     assert '`rti-x`: `rti` with `safety.margin = 0.35`' in text
     assert "| rti-x | all | 1/1 (100.0%) | 0 | 2 | 5 / 5 |" in text
@@ -420,7 +426,6 @@ def test_report_lists_variants_compares_controllers_and_explains_induced_cases(t
 
 
 def test_report_compares_each_controller_with_the_baseline_case_by_case(tmp_path):
-    import csv
     import json
 
     from steerguard.analysis.report import write_report
@@ -440,12 +445,7 @@ def test_report_compares_each_controller_with_the_baseline_case_by_case(tmp_path
         {"case": 1, "controller": "a", **safe},
         {"case": 1, "controller": "b", **safe, "max_abs_torque_nm": 1.0},  # needless
     ]
-    cols = list(dict.fromkeys(["case", "controller", "ego.speed", "error",
-                               *(k for r in rows for k in r)]))
-    with (tmp_path / "results.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, cols, lineterminator="\n")
-        w.writeheader()
-        w.writerows({**r, "ego.speed": 10.0} for r in rows)
+    _write_results(tmp_path, rows)
     text = write_report(tmp_path, figures=True).read_text()
     assert "## Against `a`, case by case" in text
     assert "| a | None | 2 | 1 | 0 | 1 | 1 | 0.95 | 0 / 0 | 0 | 0 |" in text

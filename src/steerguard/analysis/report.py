@@ -133,7 +133,8 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
           f"{params.margin_m:g} m or {params.margin_s:g} s at constant speeds of a box while in "
           f"a TV's lane, never within "
           f"{params.min_distance_m:g} m of a TV) and the assistance acted (|tau_c| > "
-          f"{params.action_nm:g} Nm beyond an identification probe); `quiet`: no action, both safe; `marginal`: unassisted "
+          f"{params.action_nm:g} Nm beyond an identification probe); `quiet`: no action, "
+          "both safe; `marginal`: unassisted "
           "safe without that margin and the assistance acted; `induced`: unassisted safe, "
           "assisted unsafe.", ""]
 
@@ -417,7 +418,8 @@ def _paired_figure(folder: Path, rows: list[dict], base: str, group: str | None)
     levels = list(dict.fromkeys(twin[c].get(group) for c in need)) if group else [None]
     for ax, ctl in zip(axs, ctls, strict=False):
         for lev in levels:
-            cs = [c for c in need if (c, ctl) in by and (group is None or twin[c].get(group) == lev)]
+            cs = [c for c in need
+                  if (c, ctl) in by and (group is None or twin[c].get(group) == lev)]
             ax.scatter([by[(c, base)]["max_ey_m"] for c in cs],
                        [by[(c, ctl)]["max_ey_m"] for c in cs], s=14,
                        label=str(lev) if lev is not None else None)
