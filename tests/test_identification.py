@@ -242,6 +242,10 @@ def test_probe_method_settings_are_validated():
         IdentificationParams(method="probe", probe_frequency_2=0.0)
     with pytest.raises(ValueError, match="block_hop"):
         IdentificationParams.probing(block_hop=3.0)  # longer than a block: data skipped
+    with pytest.raises(ValueError, match="drift_weighting"):
+        IdentificationParams.probing(residual_weighting=False)  # nothing to add it to
+    with pytest.raises(ValueError, match="agree_fits"):
+        IdentificationParams.probing(agree_fits=-1)
 
 
 def test_probe_method_ignores_blocks_without_the_probe():

@@ -292,6 +292,9 @@ class IdentificationParams:
             if not 0.0 <= self.block_hop <= self.block_time:
                 raise ValueError(f"IdentificationParams.block_hop = {self.block_hop!r}: "
                                  "expected 0 (back-to-back blocks) up to block_time")
+            if self.drift_weighting and not self.residual_weighting:
+                raise ValueError("IdentificationParams.drift_weighting needs "
+                                 "residual_weighting (it adds to the weight's residual)")
             if not (isinstance(self.agree_fits, int) and self.agree_fits >= 0):
                 raise ValueError(f"IdentificationParams.agree_fits = {self.agree_fits!r}: "
                                  "expected an integer >= 0")
@@ -507,7 +510,7 @@ class _ProbeResponse:
             # the probe, through the car's motion he corrects: his answer is coherent with
             # the probe, so the residual cannot show it, and it lowers the apparent k and
             # b. Count the drift (less its mean, a steady intent) as unexplained too.
-            drift = Phi[:, 4:] @ c[4:, 0]
+            drift = Phi[:, 4:] @ c[4:, 0]  # columns 4 on: the drift model, not the tones
             res = math.hypot(res, float(np.std(drift)))
         g = 1.0 / max(res / abs(TH[0]), 0.01) ** 2 if self.p.residual_weighting else 1.0
         self.S_tt = self.lam * self.S_tt + g * np.abs(TH) ** 2
@@ -663,8 +666,9 @@ class SteeringIdentifier:
             return
         self._p = np.append(fit / self._prior, 0.0)[: self._np]
         fits = np.array(self._probe.fits)
-        # Confident after blocks_min usable blocks whose running fits agree within 10 %:
-        # one block's fit can still carry a driver's correction the residual test missed.
+        # Confident once the latest blocks_needed running fits (agree_fits, or one block
+        # length's worth) agree within 10 %: one block's fit can still carry a driver's
+        # correction the weighting did not discount enough.
         spread = (fits.max(axis=0) - fits.min(axis=0)) / self._prior
         enough = self._probe.n_blocks >= self._probe.blocks_needed
         self._confident = (enough and np.all(np.isfinite(fit))
