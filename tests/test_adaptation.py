@@ -16,6 +16,7 @@ from steerguard.scenario import ScenarioError, load_scenario, run_scenario, scen
 from steerguard.scenario.schema import scenario_to_dict
 from steerguard.sim import simulate
 from steerguard.sim.driver import PERCEIVING, DriverParams
+from steerguard.sim.sensors import FaultParams
 from steerguard.state import NX, X
 
 
@@ -172,6 +173,29 @@ def test_probe_on_straight_driving_identifies_and_is_not_an_intervention():
     eq, s, est = _probed([1.4, 1.4, 1.4], keep_lane=True)
     assert np.all(np.abs(est / eq - 1.0) < 0.10), est
     assert s["intervention_start_s"] is None  # the 0.2 Nm probe is not counted
+
+
+@pytest.mark.parametrize("faults, tol", [({"theta_noise": 0.001}, 0.10),
+                                          ({"theta_noise": 0.001, "nan_rate": 0.01}, 0.5)],
+                         ids=["1 mrad noise", "and 1 % NaN"])
+def test_probe_identification_with_faulty_sensors(faults, tol):
+    # The identifier's 100 Hz hook gets the EPS's faulted wheel angle (Sensors.column).
+    # Measured: 1 mrad of white noise leaves all +40 % and all -35 % within 5 %. With 1 %
+    # NaN samples as well, the validator's hold/fade chops the probe in the 10 Hz loop and
+    # k is off by up to 11 %: still bounded, never unsafe (docs/drivers.md).
+    for mult in ([1.4, 1.4, 1.4], [0.65, 0.65, 0.65]):
+        eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
+        sc = load_scenario("paper")
+        d = dataclasses.replace(sc.driver, J=eq[0] - 0.05, b=eq[1] - 0.5, k=eq[2],
+                                **PERCEIVING)
+        sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=0.2,
+                                 faults=FaultParams(seed=2, **faults))
+        s = summarize(run_scenario(sc))
+        est = np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
+        assert np.all(np.abs(est / eq - 1.0) < tol), est
+        prior = np.array([0.5, 2.5, 6.25])
+        assert np.all(est >= 0.5 * prior - 1e-9) and np.all(est <= 1.5 * prior + 1e-9)
+        assert not s["collision"] and s["limit_violations"] == 0
 
 
 def test_without_probe_identify_keeps_the_prior_in_the_paper_case():

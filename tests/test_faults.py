@@ -133,6 +133,19 @@ def test_noise_has_the_stated_spread_and_is_deterministic_per_seed():
     assert not np.array_equal(a, draws(2))
 
 
+def test_the_eps_column_measurements_carry_the_wheel_angle_faults():
+    x = np.zeros(NX)
+    x[X.THETA], x[X.THETA_DOT] = 0.1, -0.2
+    clean = Sensors(FaultParams(ey_noise=0.05, dropout=0.5), 0.01)  # none of its faults
+    assert [clean.column(x) for _ in range(3)] == [(0.1, -0.2)] * 3
+    noisy = Sensors(FaultParams(theta_noise=0.002, nan_rate=0.1, seed=3), 0.01)
+    got = np.array([noisy.column(x) for _ in range(4000)])
+    bad = np.isnan(got[:, 0])
+    assert np.array_equal(bad, np.isnan(got[:, 1])) and bad.mean() == pytest.approx(0.1, abs=0.02)
+    assert np.std(got[~bad, 0] - 0.1) == pytest.approx(0.002, rel=0.06)
+    assert np.all(got[~bad, 1] == -0.2)  # the rate sensor is not made noisy
+
+
 def test_nan_rate_and_occlusion_in_the_observation():
     sens = Sensors(FaultParams(nan_rate=0.2, tv_late=1.0, seed=4), 0.01)
     nans, targets = 0, []

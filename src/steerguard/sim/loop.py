@@ -165,10 +165,10 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         for k in range(K):
             t = float(t_arr[k])
             if observe is not None:
-                # The same measured values the Observation carries; tau_last is the torque
-                # commanded over the step that ends now (what the EPS reports applying).
-                observe(t, float(x[X.THETA]), float(x[X.THETA_DOT]), tau_last, tau_d_meas,
-                        float(x[X.VX]))
+                # The EPS's own measurements at this step (with the wheel-angle faults,
+                # Sensors.column); tau_last is the torque commanded over the step that ends
+                # now (what the EPS reports applying).
+                observe(t, *sensors.column(x), tau_last, tau_d_meas, float(x[X.VX]))
             if record_all or k % per_solve == 0:
                 sensors.record(t, x, kappa, tau_d_meas, traffic.s, traffic.v, traffic.lane)
             if k % per_solve == 0:

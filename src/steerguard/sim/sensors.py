@@ -39,8 +39,8 @@ and ``eps_gain`` (the EPS applies this fraction of the command, see
 Every random fault draws from its own stream of ``numpy.random.Generator`` seeded by
 ``(seed, stream)``, so a run is deterministic for a seed, and switching one fault on does
 not change the random numbers of another (common random numbers across a sweep). With
-the defaults (no faults) :meth:`Sensors.observe` returns exactly the true measurement and
-draws no random numbers, so a clean run is unchanged bit for bit.
+the defaults (no faults) :meth:`Sensors.observe` and :meth:`Sensors.column` return exactly
+the true measurement and draw no random numbers, so a clean run is unchanged bit for bit.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ from ..state import Observation, TargetObservation, X
 __all__ = ["FaultParams", "Sensors", "SolverFaults"]
 
 # Stream ids of the random generators, one per fault type.
-_NOISE, _DROPOUT, _NAN, _SOLVER = 1, 2, 3, 4
+_NOISE, _DROPOUT, _NAN, _SOLVER, _COLUMN = 1, 2, 3, 4, 5
 
 
 @dataclass(frozen=True)
@@ -176,6 +176,7 @@ class Sensors:
         self._rng_noise = np.random.default_rng([p.seed, _NOISE])
         self._rng_drop = np.random.default_rng([p.seed, _DROPOUT])
         self._rng_nan = np.random.default_rng([p.seed, _NAN])
+        self._rng_column = np.random.default_rng([p.seed, _COLUMN])
         self.dropped = 0
         """Samples lost so far [-]."""
 
@@ -195,6 +196,28 @@ class Sensors:
                         for i in range(len(tv_s)))
         self._hist.append(_Sample(float(t), np.array(state, dtype=float), float(kappa),
                                   float(tau_d), targets))
+
+    def column(self, state: np.ndarray) -> tuple[float, float]:
+        """The EPS's own wheel angle [rad] and rate [rad/s] at this plant step, for an
+        online estimator's measurement hook (issue 6): ``theta_noise`` on the angle and
+        ``nan_rate`` on both, drawn from their own stream; not delayed or dropped (the
+        EPS measures them itself, at every step). Without those faults, the true values
+        and no random numbers drawn.
+
+        Parameters
+        ----------
+        state : the EV's true augmented state, laid out as :class:`~steerguard.state.X`
+        """
+        theta, rate = float(state[X.THETA]), float(state[X.THETA_DOT])
+        p = self.params
+        if not (p.theta_noise or p.nan_rate):
+            return theta, rate
+        # Both draws at every step, whichever fault is on (common random numbers).
+        noise, hit = self._rng_column.standard_normal(), self._rng_column.random()
+        theta += p.theta_noise * noise
+        if hit < p.nan_rate:
+            theta = rate = math.nan
+        return theta, rate
 
     def observe(self, t: float, tau_applied: float) -> Observation:
         """The observation the controller gets at ``t`` [s] (after at least one
