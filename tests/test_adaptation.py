@@ -181,8 +181,8 @@ def test_probe_on_straight_driving_identifies_and_is_not_an_intervention():
 def test_probe_identification_with_faulty_sensors(faults, tol):
     # The identifier's 100 Hz hook gets the EPS's faulted wheel angle (Sensors.column).
     # Measured: 1 mrad of white noise leaves all +40 % and all -35 % within 5 %. With 1 %
-    # NaN samples as well, the validator's hold/fade chops the probe in the 10 Hz loop and
-    # k is off by up to 11 %: still bounded, never unsafe (docs/drivers.md).
+    # NaN samples as well (the 10 Hz observations' NaNs, on which the validator holds or
+    # fades) k is off by up to 11 %: still bounded, never unsafe (docs/drivers.md).
     for mult in ([1.4, 1.4, 1.4], [0.65, 0.65, 0.65]):
         eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
         sc = load_scenario("paper")
