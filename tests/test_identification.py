@@ -244,6 +244,8 @@ def test_probe_method_settings_are_validated():
         IdentificationParams.probing(block_hop=3.0)  # longer than a block: data skipped
     with pytest.raises(ValueError, match="drift_weighting"):
         IdentificationParams.probing(residual_weighting=False)  # nothing to add it to
+    with pytest.raises(ValueError, match="drift_max"):
+        IdentificationParams.probing(drift_max=-1.0)
     with pytest.raises(ValueError, match="agree_fits"):
         IdentificationParams.probing(agree_fits=-1)
 
@@ -304,3 +306,19 @@ def test_drift_weighting_discounts_a_driver_who_steers_and_answers_the_probe():
         ident, _ = run(data, dataclasses.replace(base, drift_weighting=weighted))
         errors[weighted] = np.abs(rel_err(ident.estimate, truth)).max()
     assert errors[True] < 0.05 and errors[True] < 0.5 * errors[False], errors
+
+
+def test_drift_max_drops_blocks_in_which_the_driver_steers_far_more_than_the_probe():
+    # A driver who steers a slow 0.3 rad sine the whole time (a lane change, a weave):
+    # his drift is ~50 times the probe's response, so with drift_max no block is used and
+    # the prior is kept; without it the blocks only weigh little and are still adopted.
+    truth = CASES["all +40%"]
+    base = IdentificationParams.probing(amplitude=0.2)
+    probe = SteeringIdentifier(base).probe_torque
+    data = simulate(truth, torque=probe, T=20.0, noise=(2e-4, 1e-3),
+                    intent=lambda t: (0.3 * math.sin(1.2 * t), 0.36 * math.cos(1.2 * t)))
+    kept, _ = run(data, base)
+    assert kept.blocks == 0 and kept.estimate.as_dict() == {"J_eq": 0.5, "b_eq": 2.5,
+                                                            "k_eq": 6.25}
+    loose, _ = run(data, dataclasses.replace(base, drift_max=0.0))
+    assert loose.blocks > 0

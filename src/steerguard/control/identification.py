@@ -245,6 +245,10 @@ class IdentificationParams:
     who corrects his lane during a block also answers the probe through the car's
     motion, coherently (so not in the residual), lowering the apparent k_eq and b_eq by
     5-10 % (measured, docs/drivers.md); quiet blocks then count most."""
+    drift_max: float = 0.0
+    """``"probe"``, with ``drift_weighting``: a block whose drift (RMS, less its mean) is
+    more than this multiple of the first tone's response is not used at all [-]; 0: no
+    limit (such blocks only weigh little)."""
     agree_fits: int = 0
     """``"probe"``: ``confident`` needs the latest this many running fits to agree within
     10 % [-]; 0: one block length's worth (``blocks_min * block_time / block_hop``)."""
@@ -295,6 +299,9 @@ class IdentificationParams:
             if self.drift_weighting and not self.residual_weighting:
                 raise ValueError("IdentificationParams.drift_weighting needs "
                                  "residual_weighting (it adds to the weight's residual)")
+            if not (math.isfinite(self.drift_max) and self.drift_max >= 0.0):
+                raise ValueError(f"IdentificationParams.drift_max = {self.drift_max!r}: "
+                                 "expected 0 (no limit) or a positive multiple")
             if not (isinstance(self.agree_fits, int) and self.agree_fits >= 0):
                 raise ValueError(f"IdentificationParams.agree_fits = {self.agree_fits!r}: "
                                  "expected an integer >= 0")
@@ -333,7 +340,8 @@ class IdentificationParams:
         0.8 and 1.6 Hz, learning only while ``|tau_c|`` stays within the probe (no
         intervention) and 2 s after an intervention, from 2.5 s blocks sliding by 0.5 s,
         weighted by their unexplained wheel motion and their drift (blocks with up to
-        30 % unexplained motion count; drift: quadratic plus the block's fundamental),
+        30 % unexplained motion and a drift up to 3 times the probe's response count;
+        drift: quadratic plus the block's fundamental),
         confident once the latest 3 running fits agree within 10 %, the output filtered
         with 0.3 s. Prior from ``p``; ``kw`` override. Measured on 56 simulated drivers
         30-50 % off: docs/drivers.md."""
@@ -341,7 +349,7 @@ class IdentificationParams:
                     probe_frequency_2=1.6, tau_c_min=0.0, tau_c_max=amplitude + 0.05,
                     quiet_time=2.0, block_hop=0.5, residual_weighting=True,
                     residual_max=0.3, blocks_min=1, drift_fundamental=True,
-                    drift_weighting=True, agree_fits=3, output_time=0.3)
+                    drift_weighting=True, drift_max=3.0, agree_fits=3, output_time=0.3)
         base.update(kw)
         return cls.from_steering(p, **base)
 
@@ -511,7 +519,13 @@ class _ProbeResponse:
             # the probe, so the residual cannot show it, and it lowers the apparent k and
             # b. Count the drift (less its mean, a steady intent) as unexplained too.
             drift = Phi[:, 4:] @ c[4:, 0]  # columns 4 on: the drift model, not the tones
-            res = math.hypot(res, float(np.std(drift)))
+            sway = float(np.std(drift))
+            if self.p.drift_max > 0.0 and sway > self.p.drift_max * abs(TH[0]):
+                # He steered far more than the probe moved the wheel: a tiny weight is
+                # not enough when every block around it is disturbed too (measured: one
+                # such block during the lane change carried k +330 % into the fits).
+                return None
+            res = math.hypot(res, sway)
         g = 1.0 / max(res / abs(TH[0]), 0.01) ** 2 if self.p.residual_weighting else 1.0
         self.S_tt = self.lam * self.S_tt + g * np.abs(TH) ** 2
         self.S_at = self.lam * self.S_at + g * TA * np.conj(TH)
