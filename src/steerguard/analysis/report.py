@@ -193,7 +193,8 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
 
     md += _torque_table(ok, classes, head, group)
     md += _induced_section(ok, classes, keys, group)
-    md += _baseline_section(ok, classes, meta.get("report", {}), group)
+    md += _baseline_section(ok, classes, meta.get("report", {}), group,
+                            meta.get("controllers", []))
 
     md += ["## Limits", "", "Share of runs that exceeded: ISO 11270 a_y 3 m/s^2 and jerk "
            "5 m/s^3 (filtered as the standard and UN R79 ask), the torque (5 Nm) and rate "
@@ -359,7 +360,7 @@ LANE_BOUND_M = 0.77
 
 
 def _baseline_section(rows: list[dict], classes: list[dict], rep: dict,
-                      group: str | None) -> list[str]:
+                      group: str | None, order: list[str]) -> list[str]:
     """``[report] baseline``: every controller against the baseline on the same cases:
     in the cases that need the assistance (unassisted unsafe), collisions, box entries and
     lane exceedances (``max_ey_m`` above ``lane_bound_m``); over all cases, needless
@@ -372,7 +373,9 @@ def _baseline_section(rows: list[dict], classes: list[dict], rep: dict,
     by = {(r["case"], r["controller"]): r for r in rows}
     twin = {r["case"]: r for r in rows if r["controller"] == "none"}
     cls = {(c["case"], c["controller"]): c["class"] for c in classes}
-    ctls = list(dict.fromkeys(r["controller"] for r in rows if r["controller"] != "none"))
+    seen = {r["controller"] for r in rows} - {"none"}
+    # The sweep file's order (results.csv holds runs in the order they finished).
+    ctls = [c for c in order if c in seen] + sorted(seen - set(order))
     levels = list(dict.fromkeys(t.get(group) for t in twin.values())) if group else [None]
     body = []
     for ctl in ctls:
