@@ -3,6 +3,7 @@ classification, and the new summary metrics."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from steerguard.analysis.sweep import (
     ClassifyParams,
     class_rows,
     classify,
+    code_fingerprint,
     failure_cause,
     read_results,
     run_sweep,
@@ -177,6 +179,14 @@ def test_an_interrupted_sweep_resumes_running_only_the_missing_runs(tmp_path):
         run_sweep(other, tmp_path, workers=1, progress=False, limit=0)
     assert run_sweep(other, tmp_path, workers=1, progress=False, limit=1,
                      restart=True).skipped == 0
+    # Rows of other steerguard code are not resumed either (sweep.json's code fingerprint).
+    meta = json.loads((tmp_path / "sweep.json").read_text())
+    (tmp_path / "sweep.json").write_text(json.dumps({**meta, "code": "0" * 16}))
+    with pytest.raises(SweepError, match="other steerguard code"):
+        run_sweep(other, tmp_path, workers=1, progress=False, limit=0)
+    assert run_sweep(other, tmp_path, workers=1, progress=False, limit=0,
+                     restart=True).skipped == 0
+    assert json.loads((tmp_path / "sweep.json").read_text())["code"] == code_fingerprint()
 
 
 def test_report_is_written_with_classes_and_figures(tmp_path):

@@ -320,7 +320,8 @@ def _add_sweep(sub) -> None:
     p.add_argument("--keep-logs", action="store_true", help="save every run's log in "
                                                             "OUT/logs")
     p.add_argument("--restart", action="store_true",
-                   help="discard OUT's results when they belong to a different sweep")
+                   help="discard OUT's results when they belong to a different sweep "
+                        "or were run by other steerguard code")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 

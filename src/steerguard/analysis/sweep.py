@@ -3,8 +3,10 @@
 Files in the output folder ``DIR``:
 
 ``sweep.json``
-    The sweep's content hash (:meth:`Sweep.content_hash`), name, source and size. A folder
-    that holds another sweep's results is refused (or, with ``restart=True``, cleared).
+    The sweep's content hash (:meth:`Sweep.content_hash`), the fingerprint of the code that
+    ran it (:func:`code_fingerprint`), name, source and size. A folder that holds another
+    sweep's results, or results of other code, is refused (or, with ``restart=True``,
+    cleared): rows of two versions of the controller must not be mixed.
 ``results.csv``
     One row per case and controller: ``case``, ``controller``, each varied key (a column
     named by its dotted path), ``error`` (empty unless the run raised) and every key of
@@ -48,6 +50,7 @@ parameters) in each worker process instead.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -401,21 +404,28 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     res_path, meta_path = out / "results.csv", out / "sweep.json"
-    digest = sweep.content_hash()
+    digest, code = sweep.content_hash(), code_fingerprint()
     if meta_path.exists():
         try:
-            old = json.loads(meta_path.read_text()).get("hash")
+            old = json.loads(meta_path.read_text())
         except (OSError, ValueError):
-            old = None
-        if old != digest:
+            old = {}
+        if not isinstance(old, dict):
+            old = {}
+        if old.get("hash") != digest:
             if not restart:
                 raise SweepError(f"{out}: holds results of a different sweep (or of an earlier "
                                  f"version of {sweep.source}); use another --out, or "
                                  "--restart to discard them")
+        elif old.get("code") != code and not restart:
+            raise SweepError(f"{out}: holds results of this sweep run by other steerguard "
+                             f"code (fingerprint {old.get('code')}, now {code}); use another "
+                             "--out, or --restart to discard them")
+        if old.get("hash") != digest or old.get("code") != code:
             for p in (res_path, meta_path):
                 p.unlink(missing_ok=True)
             shutil.rmtree(out / "logs", ignore_errors=True)
-    meta = {"hash": digest, "name": sweep.name, "source": str(sweep.source),
+    meta = {"hash": digest, "code": code, "name": sweep.name, "source": str(sweep.source),
             "n_cases": sweep.n_cases, "controllers": list(sweep.run_controllers),
             "keys": list(sweep.keys), "report": sweep.report,
             "variants": {v.name: {"kind": v.kind, "set": dict(v.set)}
@@ -514,6 +524,18 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     total = sweep.n_cases * len(sweep.run_controllers)
     return SweepRun(out=out, ran=ran, skipped=skipped, remaining=total - skipped - ran,
                     errors=n_err)
+
+
+def code_fingerprint() -> str:
+    """SHA-256 (first 16 hex digits) of the steerguard package's own files (its ``.py``,
+    ``.toml`` and ``.dbc`` files, paths and contents): results of one version of the code
+    are not resumed with another."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(p for ext in ("py", "toml", "dbc") for p in root.rglob(f"*.{ext}")):
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _csv_line(fields: list[str]) -> str:
