@@ -15,7 +15,7 @@ from steerguard.params import SteeringParams
 from steerguard.scenario import ScenarioError, load_scenario, run_scenario, scenario_from_dict
 from steerguard.scenario.schema import scenario_to_dict
 from steerguard.sim import simulate
-from steerguard.sim.driver import PERCEIVING, DriverParams
+from steerguard.sim.driver import PERCEIVING, DriverParams, arms_for
 from steerguard.sim.sensors import FaultParams
 from steerguard.state import NX, X
 
@@ -142,13 +142,13 @@ def test_probe_is_bounded_and_limits_hold():
 
 
 
-def _probed(mult, probe=0.2, keep_lane=False):
+def _probed(mult, probe=0.2, keep_lane=False, faults=None):
     eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
     sc = load_scenario("paper")
-    d = dataclasses.replace(sc.driver, J=eq[0] - 0.05, b=eq[1] - 0.5, k=eq[2], **PERCEIVING)
-    extra = {}
+    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
+    extra = {} if faults is None else {"faults": faults}
     if keep_lane:
-        d, extra = dataclasses.replace(d, maneuver="keep-lane"), {"targets": ()}
+        d, extra = dataclasses.replace(d, maneuver="keep-lane"), {**extra, "targets": ()}
     sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=probe, **extra)
     s = summarize(run_scenario(sc))
     return eq, s, np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
@@ -184,14 +184,7 @@ def test_probe_identification_with_faulty_sensors(faults, tol):
     # NaN samples as well (the 10 Hz observations' NaNs, on which the validator holds or
     # fades) k is off by up to 11 %: still bounded, never unsafe (docs/drivers.md).
     for mult in ([1.4, 1.4, 1.4], [0.65, 0.65, 0.65]):
-        eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
-        sc = load_scenario("paper")
-        d = dataclasses.replace(sc.driver, J=eq[0] - 0.05, b=eq[1] - 0.5, k=eq[2],
-                                **PERCEIVING)
-        sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=0.2,
-                                 faults=FaultParams(seed=2, **faults))
-        s = summarize(run_scenario(sc))
-        est = np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
+        eq, s, est = _probed(mult, faults=FaultParams(seed=2, **faults))
         assert np.all(np.abs(est / eq - 1.0) < tol), est
         prior = np.array([0.5, 2.5, 6.25])
         assert np.all(est >= 0.5 * prior - 1e-9) and np.all(est <= 1.5 * prior + 1e-9)
@@ -210,3 +203,15 @@ def test_probe_scenario_key_is_validated():
     d["controller"]["probe"] = 0.3
     with pytest.raises(ScenarioError, match="controller.probe"):
         scenario_from_dict(d, "x.toml")
+
+
+def test_arms_for_inverts_the_equivalent_values():
+    from steerguard.control.identification import equivalent_from_plant
+    from steerguard.sim.plant import PlantParams
+
+    pp = PlantParams()
+    a = arms_for(0.7, 3.5, 8.75, pp)
+    assert equivalent_from_plant(pp.J_s, pp.b_s, a["J"], a["b"], a["k"]) == pytest.approx(
+        (0.7, 3.5, 8.75))
+    with pytest.raises(ValueError, match="J_eq"):
+        arms_for(0.04, 2.5, 6.25, pp)  # less than the column's own inertia

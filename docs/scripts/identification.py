@@ -19,10 +19,9 @@ import numpy as np
 from steerguard.analysis.metrics import summarize
 from steerguard.scenario import load_scenario, run_scenario
 from steerguard.scenario.run import build_controller
-from steerguard.sim.driver import PERCEIVING
+from steerguard.sim.driver import PERCEIVING, arms_for
 
 PAPER = np.array([0.5, 2.5, 6.25])  # J_eq, b_eq, k_eq of Table 3
-J_S, B_S = 0.05, 0.5  # the plant's column (PlantParams)
 NAMED = [("all +40 %", [1.4] * 3), ("all -35 %", [0.65] * 3),
          ("+40 / -30 / +35 %", [1.4, 0.7, 1.35]), ("-40 / +32 / -33 %", [0.6, 1.32, 0.67]),
          ("+50 / -50 / +30 %", [1.5, 0.5, 1.3]), ("-33 / +49 / +36 %", [0.67, 1.49, 1.36]),
@@ -43,7 +42,7 @@ def one(item):
     name, mult = item
     eq = PAPER * np.array(mult)
     sc = load_scenario("paper")
-    d = dataclasses.replace(sc.driver, J=eq[0] - J_S, b=eq[1] - B_S, k=eq[2], **PERCEIVING)
+    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
     sc = dataclasses.replace(sc, duration=20.0, driver=d)
     fixed = summarize(run_scenario(sc))
     sp = dataclasses.replace(sc, identify=True, probe=0.2)

@@ -74,7 +74,8 @@ from ..road import lane_of
 from ..state import X
 from .plant import ArmImpedance, Plant, PlantParams
 
-__all__ = ["DriverParams", "Driver", "PERCEIVING", "arm_impedance", "calibrate_amplitude"]
+__all__ = ["DriverParams", "Driver", "PERCEIVING", "arm_impedance", "arms_for",
+           "calibrate_amplitude"]
 
 PERCEIVING = {"lk_delay": 0.2, "lk_lag": 0.1, "lk_threshold_ey": 0.02,
               "lk_threshold_rate": 0.02, "lk_bandwidth": 0.5}
@@ -182,6 +183,29 @@ class DriverParams:
     def sign(self) -> int:
         """+1 for a lane change to the left, -1 to the right."""
         return 1 if self.direction == "left" else -1
+
+
+def arms_for(J_eq: float, b_eq: float, k_eq: float,
+             plant: PlantParams = PlantParams()) -> dict[str, float]:
+    """The ``[driver] J, b, k`` that give the plant these equivalent values of (7): the
+    inverse of :func:`~steerguard.control.identification.equivalent_from_plant`
+    (``J = J_eq - J_s``, ``b = b_eq - b_s``, ``k = k_eq``; SPEC section 9).
+
+    Parameters
+    ----------
+    J_eq, b_eq, k_eq : equivalent inertia [kg m^2], damping [Nm s/rad], stiffness [Nm/rad]
+    plant : the column they include
+
+    Raises
+    ------
+    ValueError
+        If the column alone has more inertia or damping than asked for.
+    """
+    J, b = J_eq - plant.J_s, b_eq - plant.b_s
+    if not (J > 0.0 and b >= 0.0 and k_eq > 0.0):
+        raise ValueError(f"arms_for: J_eq = {J_eq}, b_eq = {b_eq}, k_eq = {k_eq}: expected "
+                         f"J_eq > J_s = {plant.J_s}, b_eq >= b_s = {plant.b_s}, k_eq > 0")
+    return {"J": J, "b": b, "k": k_eq}
 
 
 def arm_impedance(dp: DriverParams, steering: SteeringParams, pp: PlantParams) -> ArmImpedance:
