@@ -186,7 +186,7 @@ class DriverParams:
 
 
 def arms_for(J_eq: float, b_eq: float, k_eq: float,
-             plant: PlantParams = PlantParams()) -> dict[str, float]:
+             plant: PlantParams | None = None) -> dict[str, float]:
     """The ``[driver] J, b, k`` that give the plant these equivalent values of (7): the
     inverse of :func:`~steerguard.control.identification.equivalent_from_plant`
     (``J = J_eq - J_s``, ``b = b_eq - b_s``, ``k = k_eq``; SPEC section 9).
@@ -194,13 +194,14 @@ def arms_for(J_eq: float, b_eq: float, k_eq: float,
     Parameters
     ----------
     J_eq, b_eq, k_eq : equivalent inertia [kg m^2], damping [Nm s/rad], stiffness [Nm/rad]
-    plant : the column they include
+    plant : the column they include; None: :class:`PlantParams` defaults
 
     Raises
     ------
     ValueError
         If the column alone has more inertia or damping than asked for.
     """
+    plant = PlantParams() if plant is None else plant
     J, b = J_eq - plant.J_s, b_eq - plant.b_s
     if not (J > 0.0 and b >= 0.0 and k_eq > 0.0):
         raise ValueError(f"arms_for: J_eq = {J_eq}, b_eq = {b_eq}, k_eq = {k_eq}: expected "
