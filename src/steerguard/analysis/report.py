@@ -51,10 +51,23 @@ def _group_key(meta: dict) -> str | None:
     return "driver.behaviour" if "driver.behaviour" in meta.get("keys", []) else None
 
 
+def _index(rows: list[dict]) -> tuple[dict, dict]:
+    """Rows by ``(case, controller)``, and each case's unassisted twin by ``case``."""
+    return ({(r["case"], r["controller"]): r for r in rows},
+            {r["case"]: r for r in rows if r["controller"] == "none"})
+
+
+def _assisted(rows: list[dict], order: list[str]) -> list[str]:
+    """The assisted controllers of ``rows`` in the sweep file's ``order`` (results.csv
+    holds runs in the order they finished), any others after them."""
+    seen = {r["controller"] for r in rows} - {"none"}
+    return [c for c in order if c in seen] + sorted(seen - set(order))
+
+
 def headline(rows: list[dict], classes: list[dict], group: str | None) -> list[dict]:
     """Counts of each class per (controller, group value), with the avoidance rate
     ``avoided / (avoided + not-avoided)`` (the cases that need the assistance)."""
-    by_case = {r["case"]: r for r in rows if r["controller"] == "none"}
+    _, by_case = _index(rows)
     cnt: dict = {}
     for c in classes:
         g = by_case[c["case"]].get(group) if group else "all"
@@ -150,7 +163,7 @@ def write_report(folder: str | Path, figures: bool = True) -> Path:
     if not fails:
         md += ["No `not-avoided` or `induced` case.", ""]
     else:
-        by_case = {r["case"]: r for r in ok if r["controller"] == "none"}
+        _, by_case = _index(ok)
         cnt = Counter((c["controller"], by_case[c["case"]].get(group) if group else "all",
                        c["cause"]) for c in fails)
         groups = sorted({(a, b) for a, b, _ in cnt}, key=lambda t: (str(t[0]), str(t[1])))
@@ -268,8 +281,7 @@ def _torque_table(rows: list[dict], classes: list[dict], head: list[dict],
                   group: str | None) -> list[str]:
     """Controllers side by side (torque MPCs against the angle MPC): avoidance and the
     torque's smoothness and conflict with the driver, per controller and group."""
-    twin = {r["case"]: r for r in rows if r["controller"] == "none"}
-    by = {(r["case"], r["controller"]): r for r in rows}
+    by, twin = _index(rows)
     body = []
     for h in head:
         sel = [by[(c["case"], c["controller"])] for c in classes
@@ -305,7 +317,7 @@ def _induced_section(rows: list[dict], classes: list[dict], keys: list[str],
     ind = [c for c in classes if c["class"] == "induced"]
     if not ind:
         return []
-    by = {(r["case"], r["controller"]): r for r in rows}
+    by, _ = _index(rows)
     num_keys = [k for k in keys if k != group]
     body = []
     for c in ind[:limit]:
@@ -370,12 +382,9 @@ def _baseline_section(rows: list[dict], classes: list[dict], rep: dict,
     if not base:
         return []
     bound = float(rep.get("lane_bound_m", LANE_BOUND_M))
-    by = {(r["case"], r["controller"]): r for r in rows}
-    twin = {r["case"]: r for r in rows if r["controller"] == "none"}
+    by, twin = _index(rows)
     cls = {(c["case"], c["controller"]): c["class"] for c in classes}
-    seen = {r["controller"] for r in rows} - {"none"}
-    # The sweep file's order (results.csv holds runs in the order they finished).
-    ctls = [c for c in order if c in seen] + sorted(seen - set(order))
+    ctls = _assisted(rows, order)
     levels = list(dict.fromkeys(t.get(group) for t in twin.values())) if group else [None]
     body = []
     for ctl in ctls:
@@ -407,15 +416,15 @@ def _baseline_section(rows: list[dict], classes: list[dict], rep: dict,
                    body), ""]
 
 
-def _paired_figure(folder: Path, rows: list[dict], base: str, group: str | None) -> Path:
+def _paired_figure(folder: Path, rows: list[dict], base: str, group: str | None,
+                   order: list[str]) -> Path:
     """Max e_y of each controller against the baseline's, case by case (the cases that
     need the assistance), one panel per controller."""
     from matplotlib.figure import Figure
 
-    by = {(r["case"], r["controller"]): r for r in rows}
-    twin = {r["case"]: r for r in rows if r["controller"] == "none"}
+    by, twin = _index(rows)
     need = [c for c, t in twin.items() if is_unsafe(t) and (c, base) in by]
-    ctls = [c for c in dict.fromkeys(r["controller"] for r in rows) if c not in ("none", base)]
+    ctls = [c for c in _assisted(rows, order) if c != base]
     fig = Figure(figsize=(4.2 * max(1, len(ctls)), 4.2), layout="constrained")
     axs = np.atleast_1d(fig.subplots(1, max(1, len(ctls))))
     levels = list(dict.fromkeys(twin[c].get(group) for c in need)) if group else [None]
@@ -448,13 +457,12 @@ def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) ->
     x = rep.get("x") or (numeric[0] if numeric else None)
     y = rep.get("y") or next((k for k in numeric if k != x), None)
     files = []
-    asst = {(r["case"], r["controller"]): r for r in rows}
+    asst, twin = _index(rows)
     ctls = list(dict.fromkeys(c["controller"] for c in classes))
     if x and y:
         # One row of maps per driver behaviour: the grid points share their draws, so
         # their points coincide and would hide each other in one panel.
         group = _group_key(meta)
-        twin = {r["case"]: r for r in rows if r["controller"] == "none"}
         levels = list(dict.fromkeys(twin[c["case"]].get(group) for c in classes)) \
             if group else [None]
         for ctl in ctls:
@@ -482,7 +490,8 @@ def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) ->
     fig.savefig(p, dpi=90)
     files.append(p)
     if rep.get("baseline"):
-        files.append(_paired_figure(folder, rows, rep["baseline"], _group_key(meta)))
+        files.append(_paired_figure(folder, rows, rep["baseline"], _group_key(meta),
+                                    meta.get("controllers", [])))
     return files
 
 

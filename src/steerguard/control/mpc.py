@@ -319,8 +319,6 @@ class TorqueMPC:
                               0.0 if w is None else float(w[0])))
         return model, w
 
-    # -- helpers -------------------------------------------------------------------------
-
     # -- the step ------------------------------------------------------------------------
 
     def step(self, obs: Observation) -> Command:
