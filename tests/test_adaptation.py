@@ -123,6 +123,23 @@ def test_intent_prediction_on_a_stiff_driver_starts_earlier_with_less_torque():
         assert s["max_abs_torque_rate_nm_s"] <= 5.0 + 1e-6
 
 
+def test_intent_prediction_does_not_weave_a_heavy_soft_lightly_damped_driver():
+    # J +47 %, b -33 %, k -35 %, the perceiving driver, the paper case. With the paper's
+    # prediction the assistance and his delayed lane keeping bounce the car between the
+    # TV's box and the road edge (measured: e_y -0.89 to 1.18 m, wheel 1.89 rad, 6.5 s
+    # assisted, then the override latch); with intent prediction it stops the lane change
+    # once (docs/drivers.md, "The paper-model weave").
+    eq = np.array([0.5, 2.5, 6.25]) * np.array([1.47, 0.67, 0.65])
+    sc = load_scenario("paper")
+    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
+    s = summarize(run_scenario(dataclasses.replace(sc, duration=14.0, driver=d,
+                                                   prediction="intent")))
+    assert s["min_ey_m"] > -0.77  # his side stays inside the road's edge line
+    assert s["intervention_s"] < 3.0 and s["override_s"] == 0.0
+    assert s["max_abs_theta_rad"] < 1.5
+    assert not s["collision"] and s["limit_violations"] == 0
+
+
 def test_probe_is_bounded_and_limits_hold():
     from steerguard.control.identification import IdentificationParams
 

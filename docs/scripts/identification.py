@@ -2,10 +2,13 @@
 probe and the perceiving driver (sim.driver.PERCEIVING), for 8 named drivers and 48
 random ones 30-50 % away from the paper's J_eq, b_eq, k_eq in every parameter.
 
-    python docs/scripts/identification.py [--figure docs/figures/identification.png]
+    python docs/scripts/identification.py [--prediction intent] \
+        [--figure docs/figures/identification.png]
 
 Prints the table of docs/drivers.md and the population counts; with ``--figure`` also
-plots each named driver's estimate over time (relative to his truth).
+plots each named driver's estimate over time (relative to his truth). ``--prediction``
+is the controller's prediction model, "paper" (default) or "intent", in both the fixed
+and the probed runs.
 """
 
 from __future__ import annotations
@@ -38,12 +41,17 @@ def population(seed: int, n: int) -> list[tuple[str, list[float]]]:
     return out
 
 
+LANE_BOUND = 0.77
+"""|e_y| [m] beyond which the EV's side is over its lane's edge line (1.7 m half lane less
+0.93 m half width; the road edge on the right in the paper case)."""
+
+
 def one(item):
-    name, mult = item
+    name, mult, prediction = item
     eq = PAPER * np.array(mult)
     sc = load_scenario("paper")
     d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
-    sc = dataclasses.replace(sc, duration=20.0, driver=d)
+    sc = dataclasses.replace(sc, duration=20.0, driver=d, prediction=prediction)
     fixed = summarize(run_scenario(sc))
     sp = dataclasses.replace(sc, identify=True, probe=0.2)
     ctrl = build_controller(sp)
@@ -57,10 +65,12 @@ def one(item):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--figure", help="write the estimates over time to this PNG")
+    ap.add_argument("--prediction", choices=("paper", "intent"), default="paper",
+                    help="the controller's prediction model (default: paper)")
     args = ap.parse_args()
     drivers = NAMED + population(7, 24) + population(11, 24)
     with Pool(2) as pool:
-        res = pool.map(one, drivers)
+        res = pool.map(one, [(n, m, args.prediction) for n, m in drivers])
     print("| driver (J, b, k vs paper) | true J, b, k | identified (20 s) | rel. error | "
           "confident at 20 s | max e_y fixed / probed [m] | peak torque fixed / probed [Nm] "
           "| collision fixed / probed | limit violations |")
@@ -82,6 +92,12 @@ def main() -> None:
           f"error {100 * np.median(worst):.1f} %, all within the +-50 % bounds: "
           f"{all(inside)}, collisions probed {sum(r[5]['collision'] for r in res)}, "
           f"limit violations {sum(r[5]['limit_violations'] for r in res)}")
+    for label, i in (("fixed", 4), ("probed", 5)):
+        runs = [r[i] for r in res]
+        print(f"  {label}: over the right edge line (e_y < -{LANE_BOUND} m) in "
+              f"{sum(s['min_ey_m'] < -LANE_BOUND for s in runs)}, assisted for more than "
+              f"5 s in {sum(s['intervention_s'] > 5.0 for s in runs)}, wheel beyond 1.5 rad "
+              f"in {sum(s['max_abs_theta_rad'] > 1.5 for s in runs)} of {len(runs)} runs")
     for (name, eq, est, conf, *_), w in zip(res, worst, strict=True):
         if w >= 0.1:
             print(f"  missed: {name} {np.round(eq / PAPER - 1, 2).tolist()} -> "
