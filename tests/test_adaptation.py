@@ -193,13 +193,14 @@ def test_probe_on_straight_driving_identifies_and_is_not_an_intervention():
 
 
 @pytest.mark.parametrize("faults, tol", [({"theta_noise": 0.001}, 0.10),
-                                          ({"theta_noise": 0.001, "nan_rate": 0.01}, 0.5)],
+                                          ({"theta_noise": 0.001, "nan_rate": 0.01}, 0.10)],
                          ids=["1 mrad noise", "and 1 % NaN"])
 def test_probe_identification_with_faulty_sensors(faults, tol):
     # The identifier's 100 Hz hook gets the EPS's faulted wheel angle (Sensors.column).
     # Measured: 1 mrad of white noise leaves all +40 % and all -35 % within 5 %. With 1 %
-    # NaN samples as well (the 10 Hz observations' NaNs, on which the validator holds or
-    # fades) k is off by up to 11 %: still bounded, never unsafe (docs/drivers.md).
+    # NaN samples as well, the validator holds or fades the command on the bad 10 Hz
+    # observations and so chops the probe; input_compensation takes the transient out
+    # (within 8 %; k was up to 27 % off without it, docs/drivers.md).
     for mult in ([1.4, 1.4, 1.4], [0.65, 0.65, 0.65]):
         eq, s, est = _probed(mult, faults=FaultParams(seed=2, **faults))
         assert np.all(np.abs(est / eq - 1.0) < tol), est

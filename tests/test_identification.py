@@ -322,3 +322,28 @@ def test_drift_max_drops_blocks_in_which_the_driver_steers_far_more_than_the_pro
                                                             "k_eq": 6.25}
     loose, _ = run(data, dataclasses.replace(base, drift_max=0.0))
     assert loose.blocks > 0
+
+
+def test_input_compensation_removes_the_transient_of_a_faded_probe():
+    # After a bad measurement the safety layer fades the torque to zero and the rate limit
+    # brings it back: the probe is chopped. The wheel's transient answer to the chop
+    # leaks into the tones' phasors; taking the model's response to the torque other than
+    # the tones out of the angle first removes it (measured: k -23..-48 % without, within
+    # 0.5 % of the unchopped estimate with).
+    base = IdentificationParams.probing(amplitude=0.2)
+    assert base.input_compensation
+    probe = SteeringIdentifier(base).probe_torque
+
+    def chopped(t, every=1.7, length=0.3, ramp=0.04):
+        phase = t % every
+        return (0.0 if phase < length else min(1.0, (phase - length) / ramp)) * probe(t)
+
+    for truth in (CASES["all +40%"], CASES["mixed +40/-30/+35%"]):
+        clean, _ = run(simulate(truth, torque=probe, noise=(2e-4, 1e-3), zoh=0.1), base)
+        data = simulate(truth, torque=chopped, noise=(2e-4, 1e-3), zoh=0.1)
+        ident, _ = run(data, base)
+        raw, _ = run(data, dataclasses.replace(base, input_compensation=False))
+        ref = rel_err(clean.estimate, truth)  # the harness's own error (held torque)
+        assert ident.estimate.confident
+        assert np.all(np.abs(rel_err(ident.estimate, truth) - ref) < 0.03)
+        assert abs(rel_err(raw.estimate, truth)[2]) > 0.2

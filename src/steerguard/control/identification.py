@@ -104,6 +104,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import lfilter, ss2tf
 
 from ..params import SteeringParams, _check_finite, _nonnegative, _positive
 from .discretise import dt_key, restarts, zoh
@@ -249,6 +250,12 @@ class IdentificationParams:
     """``"probe"``, with ``drift_weighting``: a block whose drift (RMS, less its mean) is
     more than this multiple of the first tone's response is not used at all [-]; 0: no
     limit (such blocks only weigh little)."""
+    input_compensation: bool = False
+    """``"probe"``: before a block's tones are read, take out of the wheel angle its
+    response, by the current fit, to the torque that is not the tones (a probe faded or
+    held by the safety layer on a bad measurement, the MPC's own small torque) [-].
+    Without it, its transient leaks into the phasors (measured: 1 % NaN measurements, k
+    up to 27 % off; with it, within 8 %)."""
     agree_fits: int = 0
     """``"probe"``: ``confident`` needs the latest this many running fits to agree within
     10 % [-]; 0: one block length's worth (``blocks_min * block_time / block_hop``)."""
@@ -341,15 +348,17 @@ class IdentificationParams:
         intervention) and 2 s after an intervention, from 2.5 s blocks sliding by 0.5 s,
         weighted by their unexplained wheel motion and their drift (blocks with up to
         30 % unexplained motion and a drift up to 3 times the probe's response count;
-        drift: quadratic plus the block's fundamental),
-        confident once the latest 3 running fits agree within 10 %, the output filtered
-        with 0.3 s. Prior from ``p``; ``kw`` override. Measured on 56 simulated drivers
+        drift: quadratic plus the block's fundamental), the wheel's response to the torque
+        other than the tones taken out first (``input_compensation``), confident once
+        the latest 3 running fits agree within 10 %, the output filtered with 0.3 s.
+        Prior from ``p``; ``kw`` override. Measured on 56 simulated drivers
         30-50 % off: docs/drivers.md."""
         base = dict(method="probe", probe_amplitude=amplitude, probe_frequency=0.8,
                     probe_frequency_2=1.6, tau_c_min=0.0, tau_c_max=amplitude + 0.05,
                     quiet_time=2.0, block_hop=0.5, residual_weighting=True,
                     residual_max=0.3, blocks_min=1, drift_fundamental=True,
-                    drift_weighting=True, drift_max=3.0, agree_fits=3, output_time=0.3)
+                    drift_weighting=True, drift_max=3.0, input_compensation=True,
+                    agree_fits=3, output_time=0.3)
         base.update(kw)
         return cls.from_steering(p, **base)
 
@@ -481,10 +490,14 @@ class _ProbeResponse:
         if t_mid < self._next - 1e-9:
             return None
         self._next = t_mid + self.hop
-        data = np.array(self._buf)
-        data = data[data[:, 0] >= t_mid - T - 1e-9]  # the last block_time of data
-        self._buf = [tuple(r) for r in data[data[:, 0] >= t_mid - T + self.hop - 1e-9]] \
-            if self.hop < T else []
+        # The last block_time of data, and with input_compensation up to one more before
+        # it (the lead-in over which the model's response to it starts).
+        lead = T if self.p.input_compensation else 0.0
+        held = np.array(self._buf)
+        held = held[held[:, 0] >= t_mid - T - lead - 1e-9]
+        keep = held[:, 0] >= t_mid - T - lead + self.hop - 1e-9
+        self._buf = [tuple(r) for r in held[keep]] if self.hop < T or lead else []
+        data = held[held[:, 0] >= t_mid - T - 1e-9]
         t = data[:, 0]
         tau = t - t[0]
         wt = np.outer(t, self.w)
@@ -499,6 +512,21 @@ class _ProbeResponse:
             Phi = np.column_stack([Phi, np.cos(wf), np.sin(wf)])
         try:
             c = np.linalg.lstsq(Phi, data[:, 1:], rcond=None)[0]
+            if self.p.input_compensation:
+                # The wheel's response to the torque that is not the tones (a probe the
+                # safety layer faded or held, the MPC's own small torque) is a transient
+                # that leaks into the tones' phasors. Take it out of the angle, by the
+                # current model, before reading them (the model's error on it is second
+                # order: a small torque times a model error).
+                # The tones are the probe's, the same before the block: the torque that is
+                # not the tones is known over the lead-in too.
+                wl = np.outer(held[:, 0], self.w)
+                tones = np.column_stack([np.cos(wl[:, 0]), np.sin(wl[:, 0]), np.cos(wl[:, 1]),
+                                         np.sin(wl[:, 1])]) @ c[:4, 1]
+                response = self._response(held[:, 0], held[:, 2] - tones)
+                theta = data[:, 1] - response[len(held) - len(data):]
+                c[:, 0] = np.linalg.lstsq(Phi, theta, rcond=None)[0]
+                data = np.column_stack([t, theta, data[:, 2]])
         except np.linalg.LinAlgError:
             return None
         res = math.sqrt(float(np.mean((data[:, 1] - Phi @ c[:, 0]) ** 2)))
@@ -533,6 +561,38 @@ class _ProbeResponse:
         fit = self.fit()
         self.fits = (self.fits + [fit])[-self.blocks_needed:]
         return fit
+
+    def _response(self, t: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Interval-mean wheel angle [rad] of (7) from rest, with the current fit (the
+        prior before the first block) clipped to the bounds, for the torque ``u`` [Nm]
+        held over the intervals centred on ``t`` [s] (the block's samples)."""
+        est = self.fit() if self.n_blocks else self.p.prior
+        if not np.all(np.isfinite(est)):
+            est = self.p.prior
+        J, b, k = np.clip(est, self.p.lower, self.p.upper)
+        A = np.array([[0.0, 1.0], [-k / J, -b / J]])  # (7): J th'' + b th' + k th = u
+        B = np.array([0.0, 1.0 / J])
+        dts = np.diff(t)
+        dts = np.append(dts[:1], dts)  # the first interval as long as the next
+        if np.ptp(dts) < 1e-9:
+            # Regular samples (the usual case): the same recursion as a linear filter.
+            # Interval mean 0.5 (x_i + x_i+1) = C x_i + D u_i, from rest.
+            Ad, Bd = zoh(A, B, float(dts[0]))
+            C, D = 0.5 * (np.eye(2) + Ad)[0], 0.5 * Bd[0]
+            num, den = ss2tf(Ad, Bd[:, None], C[None, :], np.array([[D]]))
+            return lfilter(num[0], den, u)
+        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        x = np.zeros(2)
+        out = np.empty(len(t))
+        for i, (dt, ui) in enumerate(zip(dts, u, strict=True)):
+            key = dt_key(dt)
+            if key not in cache:
+                cache[key] = zoh(A, B, dt)
+            Ad, Bd = cache[key]
+            x_next = Ad @ x + Bd * ui
+            out[i] = 0.5 * (x[0] + x_next[0])
+            x = x_next
+        return out
 
     def fit(self) -> np.ndarray:
         """``[J_eq, b_eq, k_eq]`` from ``Z(jw) = k - J w^2 + j b w`` at both tones, least
