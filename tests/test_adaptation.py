@@ -13,6 +13,7 @@ from steerguard.control import TorqueMPC
 from steerguard.control.ocp import build_ocp
 from steerguard.params import SteeringParams
 from steerguard.scenario import ScenarioError, load_scenario, run_scenario, scenario_from_dict
+from steerguard.scenario.run import build_controller
 from steerguard.scenario.schema import scenario_to_dict
 from steerguard.sim import simulate
 from steerguard.sim.driver import PERCEIVING, DriverParams, arms_for
@@ -138,6 +139,28 @@ def test_intent_prediction_does_not_weave_a_heavy_soft_lightly_damped_driver():
     assert s["intervention_s"] < 3.0 and s["override_s"] == 0.0
     assert s["max_abs_theta_rad"] < 1.5
     assert not s["collision"] and s["limit_violations"] == 0
+
+
+def test_reset_gives_bit_identical_runs_with_identification_probe_and_intent():
+    # The identifier (its blocks, fits and output filter), the intent estimator and the
+    # probe all start afresh on reset(): a second run with the same controller, and a
+    # run with a fresh one, are the first run bit for bit.
+    eq = np.array([0.5, 2.5, 6.25]) * np.array([1.4, 0.7, 1.35])
+    sc = load_scenario("paper")
+    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
+    sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=0.2,
+                             prediction="intent")
+    ctrl = build_controller(sc)
+    first = run_scenario(sc, controller=ctrl)
+    est = ctrl.estimate
+    again = run_scenario(sc, controller=ctrl)  # simulate() resets it
+    fresh = run_scenario(sc)
+    for log in (again, fresh):
+        assert np.array_equal(log.tau_c, first.tau_c)
+        assert np.array_equal(log.x, first.x)
+    assert ctrl.estimate == est
+    assert summarize(again)["identified"] == summarize(first)["identified"]
+    assert est.confident and est.as_dict() != {"J_eq": 0.5, "b_eq": 2.5, "k_eq": 6.25}
 
 
 def test_probe_is_bounded_and_limits_hold():
