@@ -255,7 +255,9 @@ class IdentificationParams:
     response, by the current fit, to the torque that is not the tones (a probe faded or
     held by the safety layer on a bad measurement, the MPC's own small torque) [-].
     Without it, its transient leaks into the phasors (measured: 1 % NaN measurements, k
-    up to 27 % off; with it, within 8 %)."""
+    up to 27 % off; with it, within 9 % over six seeds). Its price: where the driver's
+    lane keeping, not the arms, answers the MPC's torque, it takes out too much (the
+    drivers study's median error 2.2 % against 1.6 % without; docs/drivers.md)."""
     agree_fits: int = 0
     """``"probe"``: ``confident`` needs the latest this many running fits to agree within
     10 % [-]; 0: one block length's worth (``blocks_min * block_time / block_hop``)."""
