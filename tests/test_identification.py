@@ -18,6 +18,7 @@ from steerguard.control.identification import (
     IdentificationParams,
     SteeringEstimate,
     SteeringIdentifier,
+    _ProbeResponse,
     equivalent_from_plant,
 )
 from steerguard.params import SteeringParams
@@ -347,3 +348,20 @@ def test_input_compensation_removes_the_transient_of_a_faded_probe():
         assert ident.estimate.confident
         assert np.all(np.abs(rel_err(ident.estimate, truth) - ref) < 0.03)
         assert abs(rel_err(raw.estimate, truth)[2]) > 0.2
+
+
+def test_input_compensation_response_is_one_recursion_on_regular_and_irregular_samples():
+    # _ProbeResponse._response runs (7) from rest as a linear filter on regular samples and
+    # as a ZOH loop otherwise (a skipped NaN sample): the two must be the same model.
+    # A 2 ns shift of half the samples sends the same data down the loop.
+    resp = _ProbeResponse(IdentificationParams.probing(amplitude=0.2))._response
+    t = np.arange(500) * 0.01 + 0.005
+    u = np.sin(3.0 * t) + (t > 2.0)
+    shifted = t.copy()
+    shifted[250:] += 2e-9
+    regular, loop = resp(t, u), resp(shifted, u)
+    assert np.abs(regular).max() > 0.1  # [rad]: a real response, not zeros
+    assert np.allclose(regular, loop, rtol=0.0, atol=1e-10)
+    # ... and the steady state of a step is u / k (prior k_eq 6.25 Nm/rad).
+    step = resp(t, np.ones_like(t))
+    assert step[-1] == pytest.approx(1.0 / 6.25, rel=1e-3)
