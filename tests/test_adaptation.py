@@ -124,17 +124,23 @@ def test_intent_prediction_on_a_stiff_driver_starts_earlier_with_less_torque():
         assert s["max_abs_torque_rate_nm_s"] <= 5.0 + 1e-6
 
 
+def _paper_case(mult, driver=None, **kw):
+    """The paper case with the perceiving driver whose J_eq, b_eq, k_eq are ``mult`` times
+    the paper's (``driver``: more driver keys, ``kw``: scenario keys); and those values."""
+    eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
+    sc = load_scenario("paper")
+    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING, **(driver or {}))
+    return eq, dataclasses.replace(sc, driver=d, **kw)
+
+
 def test_intent_prediction_does_not_weave_a_heavy_soft_lightly_damped_driver():
     # J +47 %, b -33 %, k -35 %, the perceiving driver, the paper case. With the paper's
     # prediction the assistance and his delayed lane keeping bounce the car between the
     # TV's box and the road edge (measured: e_y -0.89 to 1.18 m, wheel 1.89 rad, 6.5 s
     # assisted, then the override latch); with intent prediction it stops the lane change
     # once (docs/drivers.md, "The paper-model weave").
-    eq = np.array([0.5, 2.5, 6.25]) * np.array([1.47, 0.67, 0.65])
-    sc = load_scenario("paper")
-    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
-    s = summarize(run_scenario(dataclasses.replace(sc, duration=14.0, driver=d,
-                                                   prediction="intent")))
+    _, sc = _paper_case([1.47, 0.67, 0.65], duration=14.0, prediction="intent")
+    s = summarize(run_scenario(sc))
     assert s["min_ey_m"] > -0.77  # his side stays inside the road's edge line
     assert s["intervention_s"] < 3.0 and s["override_s"] == 0.0
     assert s["max_abs_theta_rad"] < 1.5
@@ -145,11 +151,8 @@ def test_reset_gives_bit_identical_runs_with_identification_probe_and_intent():
     # The identifier (its blocks, fits and output filter), the intent estimator and the
     # probe all start afresh on reset(): a second run with the same controller, and a
     # run with a fresh one, are the first run bit for bit.
-    eq = np.array([0.5, 2.5, 6.25]) * np.array([1.4, 0.7, 1.35])
-    sc = load_scenario("paper")
-    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
-    sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=0.2,
-                             prediction="intent")
+    _, sc = _paper_case([1.4, 0.7, 1.35], duration=20.0, identify=True, probe=0.2,
+                        prediction="intent")
     ctrl = build_controller(sc)
     first = run_scenario(sc, controller=ctrl)
     est = ctrl.estimate
@@ -183,13 +186,11 @@ def test_probe_is_bounded_and_limits_hold():
 
 
 def _probed(mult, probe=0.2, keep_lane=False, faults=None):
-    eq = np.array([0.5, 2.5, 6.25]) * np.array(mult)
-    sc = load_scenario("paper")
-    d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
     extra = {} if faults is None else {"faults": faults}
+    driver = {"maneuver": "keep-lane"} if keep_lane else None
     if keep_lane:
-        d, extra = dataclasses.replace(d, maneuver="keep-lane"), {**extra, "targets": ()}
-    sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=probe, **extra)
+        extra["targets"] = ()
+    eq, sc = _paper_case(mult, driver, duration=20.0, identify=True, probe=probe, **extra)
     s = summarize(run_scenario(sc))
     return eq, s, np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
 

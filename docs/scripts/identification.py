@@ -46,12 +46,19 @@ LANE_BOUND = 0.77
 0.93 m half width; the road edge on the right in the paper case)."""
 
 
-def one(item):
-    name, mult, prediction = item
+def paper_case(mult, **kw):
+    """The 20 s paper case with the perceiving driver whose J_eq, b_eq, k_eq are ``mult``
+    times the paper's, scenario keys ``kw``; and his J_eq, b_eq, k_eq. The other scripts
+    of docs/scripts use it too."""
     eq = PAPER * np.array(mult)
     sc = load_scenario("paper")
     d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
-    sc = dataclasses.replace(sc, duration=20.0, driver=d, prediction=prediction)
+    return eq, dataclasses.replace(sc, duration=20.0, driver=d, **kw)
+
+
+def one(item):
+    name, mult, prediction = item
+    eq, sc = paper_case(mult, prediction=prediction)
     fixed = summarize(run_scenario(sc))
     sp = dataclasses.replace(sc, identify=True, probe=0.2)
     ctrl = build_controller(sp)

@@ -11,18 +11,16 @@ four drivers, per fault and seed, and the largest over all.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from multiprocessing import Pool
 
 import numpy as np
+from identification import NAMED, paper_case  # docs/scripts/identification.py
 
 from steerguard.analysis.metrics import summarize
-from steerguard.scenario import load_scenario, run_scenario
-from steerguard.sim.driver import PERCEIVING, arms_for
+from steerguard.scenario import run_scenario
 from steerguard.sim.sensors import FaultParams
 
-PAPER = np.array([0.5, 2.5, 6.25])  # J_eq, b_eq, k_eq of Table 3
-DRIVERS = ([1.4] * 3, [0.65] * 3, [1.4, 0.7, 1.35], [0.6, 1.32, 0.67])
+DRIVERS = [mult for _, mult in NAMED[:4]]
 FAULTS = ((0.0, 0.0), (0.0005, 0.0), (0.001, 0.0), (0.0, 0.01), (0.001, 0.01))
 """(theta_noise [rad], nan_rate [-]) pairs."""
 
@@ -32,11 +30,8 @@ def worst(job: tuple[float, float, int]) -> float:
     noise, nan, seed = job
     errors = []
     for mult in DRIVERS:
-        eq = PAPER * np.array(mult)
-        sc = load_scenario("paper")
-        d = dataclasses.replace(sc.driver, **arms_for(*eq), **PERCEIVING)
-        sc = dataclasses.replace(sc, duration=20.0, driver=d, identify=True, probe=0.2,
-                                 faults=FaultParams(theta_noise=noise, nan_rate=nan, seed=seed))
+        eq, sc = paper_case(mult, identify=True, probe=0.2,
+                            faults=FaultParams(theta_noise=noise, nan_rate=nan, seed=seed))
         s = summarize(run_scenario(sc))
         est = np.array([s["identified"][k] for k in ("J_eq", "b_eq", "k_eq")])
         assert not s["collision"] and s["limit_violations"] == 0

@@ -24,16 +24,15 @@ record th_d; nothing else is changed.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
+from identification import paper_case  # docs/scripts/identification.py
 
-from steerguard.scenario import load_scenario, run_scenario
+from steerguard.scenario import run_scenario
 from steerguard.sim import driver as driver_module
-from steerguard.sim.driver import PERCEIVING, arms_for
+from steerguard.sim.driver import arms_for
 from steerguard.state import X
 
-PAPER = np.array([0.5, 2.5, 6.25])  # J_eq, b_eq, k_eq of Table 3
 TONES = 2.0 * np.pi * np.array([0.8, 1.6])  # the probe's tones [rad/s]
 BLOCK = 2.5  # s
 
@@ -44,7 +43,7 @@ def main() -> None:
                     metavar=("J", "B", "K"), help="J_eq, b_eq, k_eq as multiples of the paper's")
     ap.add_argument("--prediction", choices=("paper", "intent"), default="paper")
     args = ap.parse_args()
-    eq = PAPER * np.array(args.driver)
+    eq, sc = paper_case(args.driver, identify=True, probe=0.2, prediction=args.prediction)
     arms = arms_for(*eq)
     record: list[tuple[float, float]] = []
     intent = driver_module.Driver.intent
@@ -56,10 +55,7 @@ def main() -> None:
 
     driver_module.Driver.intent = recording
     try:
-        sc = load_scenario("paper")
-        d = dataclasses.replace(sc.driver, **arms, **PERCEIVING)
-        log = run_scenario(dataclasses.replace(sc, duration=20.0, driver=d, identify=True,
-                                               probe=0.2, prediction=args.prediction))
+        log = run_scenario(sc)
     finally:
         driver_module.Driver.intent = intent
     rec = np.array(record)
