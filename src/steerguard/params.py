@@ -21,7 +21,7 @@ __all__ = [
     "ProbeIdentificationParams", "IntentParams", "MPCParams", "MonitorParams",
     "LibraryDriverParams", "NeuromuscularDriverParams", "PreviewDriverParams",
     "TwoPointDriverParams", "DRIVER_SHARED_KEYS", "REACTIONS",
-    "PlantParams", "RoadParams", "SafetyParams", "SteeringParams", "TargetSpec",
+    "PlantParams", "RoadParams", "RoadProfile", "SafetyParams", "SteeringParams", "TargetSpec",
     "ValidationParams", "VehicleParams", "RobotParams",
     "BEHAVIOURS", "DIRECTIONS", "MANEUVERS", "PERCEIVING", "MAX_PROBE_AMPLITUDE",
     "R171_OVERRIDE_TORQUE", "TYRES", "MONITOR_PROFILES", "monitor_profile",
@@ -268,19 +268,78 @@ class MPCParams:
 
 
 @dataclass(frozen=True)
+class RoadProfile:
+    """The road along the reference line (the EV's starting-lane centre line), sampled at
+    arc lengths ``s``; read by linear interpolation in s, clamped at the ends
+    (:mod:`steerguard.road`; docs/equations.md, section 9, the road along s)."""
+
+    s: tuple[float, ...]
+    """Arc lengths of the samples along the reference line [m], strictly increasing, at
+    least two, the first <= 0 (the EV starts at s = 0)."""
+    kappa: tuple[float, ...]
+    """Curvature of the reference line at each ``s`` [1/m], positive turning left."""
+    boundaries: tuple[tuple[float, ...], ...]
+    """Lateral offsets of the lane boundaries [m] at each ``s``, positive to the left: one
+    row per boundary, ordered right to left (``lanes_right + lanes_left + 2`` rows of
+    ``len(s)`` values); lane j spans rows ``j + lanes_right`` and ``j + lanes_right + 1``.
+    A lane that ends or merges has width 0 there; the outermost rows are road edges."""
+
+    def __post_init__(self) -> None:
+        try:
+            s = tuple(float(v) for v in self.s)
+            k = tuple(float(v) for v in self.kappa)
+            b = tuple(tuple(float(v) for v in row) for row in self.boundaries)
+        except (TypeError, ValueError):
+            raise ValueError("RoadProfile: s, kappa and boundaries must be numbers "
+                             "(boundaries a list of rows)") from None
+        object.__setattr__(self, "s", s)
+        object.__setattr__(self, "kappa", k)
+        object.__setattr__(self, "boundaries", b)
+        n = len(s)
+
+        def _check(obj, name: str, ok: bool, expected: str) -> None:  # without the value
+            if not ok:
+                raise ValueError(f"RoadProfile.{name}: expected {expected}")
+
+        _check(self, "s", n >= 2, "at least two samples")
+        for name, arr in (("s", s), ("kappa", k), *(("boundaries", r) for r in b)):
+            _check(self, name, all(math.isfinite(v) for v in arr), "finite numbers")
+        _check(self, "s", all(b_ > a for a, b_ in zip(s, s[1:], strict=False)),
+               "strictly increasing arc lengths [m]")
+        _check(self, "s", s[0] <= 0.0, "a first sample <= 0 m (the EV starts at s = 0)")
+        _check(self, "kappa", len(k) == n, f"one curvature per sample ({n})")
+        _check(self, "boundaries", len(b) >= 2 and all(len(r) == n for r in b),
+               f"at least two rows of len(s) = {n} lateral offsets [m] each")
+        _check(self, "boundaries",
+               all(hi >= lo for r_lo, r_hi in zip(b, b[1:], strict=False)
+                   for lo, hi in zip(r_lo, r_hi, strict=True)),
+               "rows ordered right to left (every lane width >= 0 m)")
+        # Arrays for the lookups (not fields: equality and hashing use the tuples).
+        object.__setattr__(self, "_arrays", (np.array(s), np.array(k), np.array(b)))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``s`` [m], ``kappa`` [1/m] and ``boundaries`` [m] (rows x samples) as arrays."""
+        return self._arrays
+
+
+@dataclass(frozen=True)
 class RoadParams:
     """Road geometry: lanes numbered relative to the EV's starting lane (docs/equations.md,
     section 9)."""
 
     lane_width: float = 3.4
     """Lane width w_lane [m], 2 to 6 (narrower, a car with the margins of (10) no longer
-    fits; wider than any motorway lane by half)."""
+    fits; wider than any motorway lane by half); the nominal width where ``profile`` is
+    given."""
     lanes_left: int = 1
     """Number of lanes left of the EV's starting lane [-]."""
     lanes_right: int = 0
     """Number of lanes right of the EV's starting lane [-]."""
     curvature: float = 0.0
-    """Road curvature kappa [1/m], positive turning left; constant along the road."""
+    """Road curvature kappa [1/m], positive turning left; constant along the road (0 where
+    ``profile`` is given)."""
+    profile: RoadProfile | None = None
+    """Curvature and lane boundaries along the arc length; None: the constant road above."""
 
     def __post_init__(self) -> None:
         _check_finite(self)
@@ -296,6 +355,25 @@ class RoadParams:
         half = (max(self.lanes_left, self.lanes_right) + 0.5) * self.lane_width
         _check(self, "curvature", abs(self.curvature) * half < 0.5,
                f"|curvature| < {0.5 / half:.4g} 1/m for this road width")
+        pr = self.profile
+        if pr is None:
+            return
+
+        def bad(expected: str) -> None:
+            raise ValueError(f"RoadParams.profile: expected {expected}")
+
+        if not isinstance(pr, RoadProfile):
+            bad("a RoadProfile")
+        _check(self, "curvature", self.curvature == 0.0, "0 when a profile is given")
+        rows = self.lanes_right + self.lanes_left + 2
+        if len(pr.boundaries) != rows:
+            bad(f"{rows} boundary rows (lanes_right + lanes_left + 2), got "
+                f"{len(pr.boundaries)}")
+        # (1f) singular at e_y = 1/kappa: every boundary well inside the local radius.
+        reach = np.max(np.abs(np.asarray(pr.boundaries)), axis=0)
+        worst = float(np.max(np.abs(np.asarray(pr.kappa)) * reach))
+        if worst >= 0.5:
+            bad(f"|kappa| * |boundary offset| < 0.5 at every s, (1f) (it reaches {worst:.3g})")
 
 
 # ------------------------------------------------------ the simulated plant and the driver's arms

@@ -1,74 +1,210 @@
-"""Lanes and lane membership on a road of constant curvature."""
+"""Lanes, lane membership and curvature of the road as a function of the arc length s
+along the reference line (the EV's starting-lane centre line), (1f) and section 9 of
+docs/equations.md.
+
+Without a :class:`~steerguard.params.RoadProfile` the road is the constant one: lanes of
+width ``lane_width`` centred at ``lane * lane_width`` and curvature ``curvature``; every
+lookup then ignores ``s``. With a profile the curvature and the lane boundaries are
+interpolated linearly in s and clamped at the profile's ends. Lanes are numbered relative
+to the starting lane (+1 left, -1 right); a lateral offset beyond the road's edges falls
+in virtual lanes of the nominal width beyond them (they never exist, :func:`has_lane`).
+"""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .params import RoadParams, VehicleParams
 
-__all__ = ["lane_of", "lane_span", "body_lanes", "has_lane"]
+__all__ = ["curvature_at", "boundaries_at", "lane_of", "lane_span", "lane_centre",
+           "body_lanes", "has_lane"]
 
 
-def lane_of(road: RoadParams, ey: float) -> int:
-    """Lane index of a lateral offset ``ey`` [m] from the EV's starting lane centre.
+def _interp_rows(road: RoadParams, s):
+    """Boundary rows [m] at ``s`` [m]: shape (rows,) for a scalar, (rows, m) for m values."""
+    ss, _, b = road.profile.arrays()
+    x = np.clip(np.asarray(s, dtype=float), ss[0], ss[-1])
+    i = np.minimum(np.searchsorted(ss, x, side="right") - 1, ss.size - 2)
+    w = (x - ss[i]) / (ss[i + 1] - ss[i])
+    return b[:, i] * (1.0 - w) + b[:, i + 1] * w
+
+
+def curvature_at(road: RoadParams, s):
+    """Curvature of the reference line [1/m] at arc length ``s`` [m].
 
     Parameters
     ----------
     road : RoadParams
-        Lane width [m].
+        The road (constant curvature, or its profile).
+    s : float or array_like
+        Arc length along the reference line [m].
+
+    Returns
+    -------
+    float or ndarray
+        kappa(s) [1/m], positive turning left; the shape of ``s``.
+    """
+    if road.profile is None:
+        return road.curvature if np.ndim(s) == 0 else np.full(np.shape(s), road.curvature)
+    ss, kk, _ = road.profile.arrays()
+    k = np.interp(s, ss, kk)
+    return float(k) if np.ndim(s) == 0 else k
+
+
+def boundaries_at(road: RoadParams, s=0.0) -> np.ndarray:
+    """Lateral offsets [m] of the lane boundaries at ``s`` [m], right to left.
+
+    Parameters
+    ----------
+    road : RoadParams
+        The road.
+    s : float or array_like, optional
+        Arc length [m].
+
+    Returns
+    -------
+    ndarray
+        Shape ``(lanes_right + lanes_left + 2,)`` for a scalar ``s``, with a trailing axis
+        for an array.
+    """
+    if road.profile is None:
+        k = np.arange(-road.lanes_right, road.lanes_left + 2) - 0.5
+        edges = k * road.lane_width
+        return edges if np.ndim(s) == 0 else np.repeat(edges[:, None], np.size(s), axis=1)
+    return _interp_rows(road, s)
+
+
+def lane_of(road: RoadParams, ey: float, s: float = 0.0) -> int:
+    """Lane index of a lateral offset ``ey`` [m] from the reference line at ``s`` [m].
+
+    Parameters
+    ----------
+    road : RoadParams
+        The road.
     ey : float
         Lateral offset from the starting lane's centre line [m], positive to the left.
+    s : float, optional
+        Arc length [m] (ignored on a constant road).
 
     Returns
     -------
     int
-        Lane, relative to the starting lane (+1 left, -1 right) [-].
+        Lane, relative to the starting lane (+1 left, -1 right) [-]; a lane of width 0
+        there is never the answer.
     """
-    return int(math.floor(ey / road.lane_width + 0.5))
+    if road.profile is None:
+        return int(math.floor(ey / road.lane_width + 0.5))
+    b = _interp_rows(road, s)
+    w = road.lane_width
+    if ey < b[0]:
+        return -road.lanes_right - 1 - int((b[0] - ey) // w)
+    if ey >= b[-1]:
+        return road.lanes_left + 1 + int((ey - b[-1]) // w)
+    return int(np.searchsorted(b, ey, side="right")) - 1 - road.lanes_right
 
 
-def lane_span(road: RoadParams, lane: int) -> tuple[float, float]:
-    """Right and left edge [m] of lane ``lane``, as lateral offsets.
+def lane_span(road: RoadParams, lane: int, s=0.0):
+    """Right and left edge [m] of lane ``lane`` at ``s`` [m], as lateral offsets.
 
     Parameters
     ----------
     road : RoadParams
-        Lane width [m].
+        The road.
     lane : int
         Lane, relative to the starting lane (+1 left, -1 right) [-].
+    s : float or array_like, optional
+        Arc length [m] (ignored on a constant road).
 
     Returns
     -------
-    tuple of float
-        Right and left edge [m], lateral offsets from the starting lane's centre line.
+    tuple
+        Right and left edge [m] (floats, or arrays of the shape of ``s``).
     """
-    c = lane * road.lane_width
-    return c - 0.5 * road.lane_width, c + 0.5 * road.lane_width
+    w = road.lane_width
+    if road.profile is None:
+        c = lane * w
+        lo, hi = c - 0.5 * w, c + 0.5 * w
+        if np.ndim(s) == 0:
+            return lo, hi
+        return np.full(np.shape(s), lo), np.full(np.shape(s), hi)
+    b = _interp_rows(road, s)
+    j = lane + road.lanes_right
+    last = b.shape[0] - 1
+    if j < 0:
+        lo, hi = b[0] + (j * w), b[0] + (j + 1) * w
+    elif j >= last:
+        lo, hi = b[last] + (j - last) * w, b[last] + (j - last + 1) * w
+    else:
+        lo, hi = b[j], b[j + 1]
+    if np.ndim(s) == 0:
+        return float(lo), float(hi)
+    return lo, hi
 
 
-def body_lanes(road: RoadParams, vehicle: VehicleParams, ey: float) -> set[int]:
+def lane_centre(road: RoadParams, lane: int, s=0.0):
+    """Centre line [m] of lane ``lane`` at ``s`` [m], as a lateral offset.
+
+    Parameters
+    ----------
+    road : RoadParams
+        The road.
+    lane : int
+        Lane, relative to the starting lane (+1 left, -1 right) [-].
+    s : float or array_like, optional
+        Arc length [m] (ignored on a constant road).
+
+    Returns
+    -------
+    float or ndarray
+        Lateral offset of the lane's centre [m], positive to the left.
+    """
+    if road.profile is None:
+        c = lane * road.lane_width
+        return c if np.ndim(s) == 0 else np.full(np.shape(s), c)
+    lo, hi = lane_span(road, lane, s)
+    return 0.5 * (lo + hi)
+
+
+def body_lanes(road: RoadParams, vehicle: VehicleParams, ey: float, s: float = 0.0,
+               width: float | None = None) -> set[int]:
     """Lanes that a car body of width ``vehicle.width`` centred at ``ey`` [m] touches.
 
     Parameters
     ----------
     road : RoadParams
-        Lane width [m].
+        The road.
     vehicle : VehicleParams
         Car width [m] (the body is taken road-aligned).
     ey : float
         Lateral offset of the body's centre [m], positive to the left.
+    s : float, optional
+        Arc length [m] (ignored on a constant road).
+    width : float, optional
+        The body's own width [m], instead of ``vehicle.width``.
 
     Returns
     -------
     set of int
-        Relative lane indices [-].
+        Relative lane indices [-] (lanes of width 0 at ``s`` excluded).
     """
-    half = 0.5 * vehicle.width
-    return set(range(lane_of(road, ey - half + 1e-12), lane_of(road, ey + half - 1e-12) + 1))
+    half = 0.5 * (vehicle.width if width is None else width)
+    lo = lane_of(road, ey - half + 1e-12, s)
+    hi = lane_of(road, ey + half - 1e-12, s)
+    if road.profile is None:
+        return set(range(lo, hi + 1))
+    out = set()
+    for j in range(lo, hi + 1):
+        r, left = lane_span(road, j, s)
+        if left > r:
+            out.add(j)
+    return out
 
 
 def has_lane(road: RoadParams, lane: int) -> bool:
-    """Whether lane ``lane`` (relative index) exists on ``road``.
+    """Whether lane ``lane`` (relative index) exists on ``road`` (somewhere along it: a
+    lane of a profile may narrow to width 0, see :func:`lane_span`).
 
     Parameters
     ----------

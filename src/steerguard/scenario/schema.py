@@ -6,7 +6,13 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     duration = 12.0            # required, s, > 0
     description = "..."        # str
     [road]                     # RoadParams: lane_width (m), lanes_left, lanes_right (int),
-                               #             curvature (1/m)
+                               #             curvature (1/m; 0 with a profile)
+    [road.profile]             # RoadProfile: the road along the arc length s of the
+    s = [-20.0, 0.0, 50.0]     #   reference line (m, strictly increasing, s[0] <= 0);
+    kappa = [0.0, 0.0, 0.01]   #   its curvature at each s (1/m); the lane boundaries
+    boundaries = [[...], ...]  #   (m, lanes_right + lanes_left + 2 rows, right to left,
+                               #   each len(s) values); lane j spans rows j + lanes_right
+                               #   and j + lanes_right + 1; linear in s, clamped at the ends
     [ego]
     speed = 10.6               # required, m/s, > 0
     [driver]                   # DriverParams
@@ -85,6 +91,7 @@ from ..params import (
     MPCParams,
     PlantParams,
     RoadParams,
+    RoadProfile,
     RobotParams,
     SafetyParams,
     SteeringParams,
@@ -94,7 +101,7 @@ from ..params import (
     monitor_profile,
 )
 from ..registry import controller_kinds, driver_model_names, driver_record, driver_records
-from ..road import has_lane
+from ..road import has_lane, lane_span
 
 __all__ = [
     "Scenario",
@@ -216,6 +223,13 @@ class Scenario:
         if not (math.isfinite(self.probe) and 0.0 <= self.probe <= 0.2):
             raise ScenarioError(f"{src}: controller.probe = {self.probe!r}: expected a torque "
                                 "from 0 to 0.2 Nm")
+        if self.road.profile is not None:
+            r, left = lane_span(self.road, 0, 0.0)
+            half = 0.5 * self.vehicle.width
+            if not r + half <= 0.0 <= left - half:
+                raise ScenarioError(f"{src}: road.profile.boundaries: the starting lane spans "
+                                    f"{r:.3g} to {left:.3g} m at s = 0; expected it to hold "
+                                    f"the EV at e_y = 0 (width {self.vehicle.width:g} m)")
         lo, hi = -self.road.lanes_right, self.road.lanes_left
         for i, t in enumerate(self.targets):
             if not has_lane(self.road, t.lane):
@@ -281,7 +295,7 @@ def _build(cls: type, table: Any, src: str, prefix: str, required: tuple[str, ..
         # The dataclasses say "Cls.field = value: expected ..."; name the key instead.
         msg = str(e)
         for n in names:
-            if msg.startswith(f"{cls.__name__}.{n} "):
+            if msg.startswith((f"{cls.__name__}.{n} ", f"{cls.__name__}.{n}:")):
                 msg = f"{prefix}.{n}" + msg[len(cls.__name__) + 1 + len(n):]
                 break
         raise ScenarioError(f"{src}: {msg}") from None
@@ -397,7 +411,10 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
 
 
 def _with_profile(cls: type, table: Any, src: str) -> Any:
-    """``[monitor] profile = "vw-mqb"``: that profile's limits, then the table's own keys."""
+    """``[monitor] profile = "vw-mqb"``: that profile's limits, then the table's own keys;
+    ``[road.profile]``: the :class:`RoadProfile` it describes."""
+    if cls is RoadParams and isinstance(table, dict) and "profile" in table:
+        return {**table, "profile": _road_profile(table["profile"], src)}
     if cls is not MonitorParams or not isinstance(table, dict) or "profile" not in table:
         return table
     try:
@@ -405,6 +422,39 @@ def _with_profile(cls: type, table: Any, src: str) -> Any:
     except ValueError as e:
         raise ScenarioError(f"{src}: monitor.profile: {e}") from None
     return {**dataclasses.asdict(base), **table}
+
+
+_PROFILE_KEYS = ("s", "kappa", "boundaries")
+
+
+def _road_profile(prof: Any, src: str) -> RoadProfile:
+    """The ``[road.profile]`` table as a :class:`RoadProfile`, naming the key on any error."""
+    if not isinstance(prof, dict):
+        raise ScenarioError(f"{src}: road.profile = {short_repr(prof)}: expected a table "
+                            "[road.profile] with s, kappa, boundaries")
+    check_top(prof, src, _PROFILE_KEYS, _PROFILE_KEYS, ScenarioError, "road.profile")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    for k in ("s", "kappa"):
+        v = prof[k]
+        if not isinstance(v, list) or not all(number(x) for x in v):
+            raise ScenarioError(f"{src}: road.profile.{k} = {short_repr(v)}: expected an "
+                                "array of numbers")
+    b = prof["boundaries"]
+    if not isinstance(b, list) or not all(isinstance(r, list) and all(number(x) for x in r)
+                                          for r in b):
+        raise ScenarioError(f"{src}: road.profile.boundaries = {short_repr(b)}: expected an "
+                            "array of arrays of numbers (one row per lane boundary, m)")
+    try:
+        return RoadProfile(s=tuple(prof["s"]), kappa=tuple(prof["kappa"]),
+                           boundaries=tuple(tuple(r) for r in b))
+    except ValueError as e:
+        msg = str(e)
+        if msg.startswith("RoadProfile"):
+            msg = "road.profile" + msg[len("RoadProfile"):]
+        raise ScenarioError(f"{src}: {msg}") from None
 
 
 def driver_keys(model: str) -> tuple[str, ...]:
@@ -498,6 +548,10 @@ def scenario_to_dict(sc: Scenario) -> dict:
         out["controller"]["probe"] = sc.probe
     for sec, _ in _PARAM_SECTIONS:
         out[sec] = _table(getattr(sc, sec))
+    if sc.road.profile is not None:  # TOML arrays
+        pr = sc.road.profile
+        out["road"]["profile"] = {"s": list(pr.s), "kappa": list(pr.kappa),
+                                  "boundaries": [list(r) for r in pr.boundaries]}
     if sc.robot is not None:  # written only when set, so older files round-trip unchanged
         out["robot"] = _table(sc.robot)
     return out
