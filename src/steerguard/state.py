@@ -78,9 +78,16 @@ class TargetObservation:
     v: float
     """Speed along the road [m/s]."""
     lane: int
-    """Lane, relative to the EV's starting lane (+1 left, -1 right) [-]."""
+    """Lane of its CoG, relative to the EV's starting lane (+1 left, -1 right) [-]."""
     age: float = 0.0
     """Time since this track was last measured [s]."""
+    ey: float | None = None
+    """Lateral offset of its CoG from the reference line [m], positive to the left; None:
+    the centre of ``lane``."""
+    length: float | None = None
+    """Its length [m]; None: the EV's (``VehicleParams.length``)."""
+    width: float | None = None
+    """Its width [m]; None: the EV's (``VehicleParams.width``)."""
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,7 @@ class _Trace:
         self.tau_c, self.tau_cmd, self.tau_d = np.zeros(K + 1), np.zeros(K + 1), np.zeros(K + 1)
         self.override = np.zeros(K + 1, dtype=bool)
         self.tv_s, self.tv_v = np.empty((K + 1, n_tv)), np.empty((K + 1, n_tv))
+        self.tv_ey = np.empty((K + 1, n_tv))
         self.plans: list[tuple[float, StepInfo]] = []
         self.validation: list[str] = []
 
@@ -80,6 +81,7 @@ class _Trace:
         self.x[k] = world.x
         self.tv_s[k] = world.traffic.s
         self.tv_v[k] = world.traffic.v
+        self.tv_ey[k] = world.traffic.ey
 
     def inputs(self, k: int, r) -> None:
         self.tau_c[k], self.tau_cmd[k], self.tau_d[k] = r.tau_c, r.tau_cmd, r.tau_d
@@ -208,12 +210,11 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         sensors_dropped=world.sensors.dropped,
         tv_lanes=tuple(int(v) for v in world.traffic.lane), final_lane=world.final_lane(),
         wall_s=wall)
-    n_tv = world.traffic.n
     return RunLog(
         t=trace.t, x=trace.x, tau_c=trace.tau_c, tau_cmd=trace.tau_cmd, tau_d=trace.tau_d,
         override=trace.override, solve_validation=trace.validation,
         delta=trace.x[:, X.THETA] / sc.steering.ratio, tv_s=trace.tv_s,
-        tv_ey=np.broadcast_to(world.traffic.ey, (K + 1, n_tv)).copy(), tv_v=trace.tv_v,
+        tv_ey=trace.tv_ey, tv_v=trace.tv_v,
         solve_ms=np.array([float(i.solve_ms) for _, i in trace.plans]),
         solve_status=[str(i.status) for _, i in trace.plans], record=record,
         **trace.plan_arrays(),

@@ -141,7 +141,9 @@ class Sensors:
         """Samples lost so far [-]."""
 
     def record(self, t: float, state: np.ndarray, kappa: float, tau_d: float,
-               tv_s: np.ndarray, tv_v: np.ndarray, tv_lane: np.ndarray) -> None:
+               tv_s: np.ndarray, tv_v: np.ndarray, tv_lane: np.ndarray,
+               tv_ey: np.ndarray | None = None, tv_length: np.ndarray | None = None,
+               tv_width: np.ndarray | None = None) -> None:
         """Store the true measurements of the plant step at ``t`` [s].
 
         Parameters
@@ -156,8 +158,17 @@ class Sensors:
             The EPS torque sensor's driver torque [Nm].
         tv_s, tv_v, tv_lane : numpy.ndarray
             Each TV's arc length [m], speed [m/s] and lane [-].
+        tv_ey, tv_length, tv_width : numpy.ndarray, optional
+            Each TV's lateral offset [m], length [m] and width [m] (None: the lane centre
+            and the EV's size, see :class:`~steerguard.state.TargetObservation`).
         """
-        targets = tuple(TargetObservation(i, float(tv_s[i]), float(tv_v[i]), int(tv_lane[i]))
+
+        def at(a, i):
+            return None if a is None else float(a[i])
+
+        targets = tuple(TargetObservation(i, float(tv_s[i]), float(tv_v[i]), int(tv_lane[i]),
+                                          ey=at(tv_ey, i), length=at(tv_length, i),
+                                          width=at(tv_width, i))
                         for i in range(len(tv_s)))
         self._hist.append(_Sample(float(t), np.array(state, dtype=float), float(kappa),
                                   float(tau_d), targets))

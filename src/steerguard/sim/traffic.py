@@ -2,11 +2,12 @@
 lanes to both sides, numbered relative to the EV's starting lane (docs/equations.md
 section 9).
 
-Each TV drives at its lane centre (e_y = lane * lane_width) and follows the IDM behind its
-preceding vehicle in its lane. The EV becomes a reacting TV's preceding vehicle once the
+Each TV drives at its lane centre (e_y = lane * lane_width, or the centre of its lane at
+its s on a road profile) and follows the IDM behind its preceding vehicle in its lane. The EV becomes a reacting TV's preceding vehicle once the
 EV's body enters that TV's lane ahead of it. Positions ``s`` are arc lengths along the
 EV's starting-lane centre line, like the EV's own ``s``; on a curved road a TV in lane j
-covers that line at v / (1 - kappa e_y) (the factor of (1f)).
+covers that line at v / (1 - kappa e_y) (the factor of (1f)), with kappa and e_y at its own
+s on a road profile. Every TV has the EV's size (``length``, ``width`` per TV).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from ..docfill import fill_doc
 from ..models.idm import idm_accel, preceding
 from ..params import IDMParams, RoadParams, TargetSpec, VehicleParams
-from ..road import body_lanes
+from ..road import body_lanes, curvature_at, lane_centre
 
 __all__ = ["TargetSpec", "Traffic", "TRAFFIC_PARAMS"]
 
@@ -48,7 +49,13 @@ class Traffic:
         self.road, self.vehicle, self.idm = road, vehicle, idm
         n = len(self.specs)
         self.lane = np.array([t.lane for t in self.specs], dtype=int)
+        """Lane of each TV's CoG, relative to the EV's starting lane [-]."""
+        self.length = np.full(n, vehicle.length)
+        """Length of each TV [m]."""
+        self.width = np.full(n, vehicle.width)
+        """Width of each TV [m]."""
         self.ey = self.lane * road.lane_width
+        """Lateral offset of each TV's CoG from the reference line [m]."""
         self.v_des = np.array([t.v_des for t in self.specs], dtype=float)
         self.reacts = np.array([t.reacts for t in self.specs], dtype=bool)
         # ds/dt of the reference line per unit speed, (1f) at e_psi = 0.
@@ -67,6 +74,15 @@ class Traffic:
         """Back to the initial positions and speeds."""
         self.s = self._s0.copy()
         self.v = self._v0.copy()
+        if self.road.profile is not None:
+            self._follow_profile()
+
+    def _follow_profile(self) -> None:
+        """Each TV at its lane's centre at its s; the (1f) factor there."""
+        road = self.road
+        self.ey = np.array([lane_centre(road, int(j), float(s))
+                            for j, s in zip(self.lane, self.s, strict=True)])
+        self._sfac = 1.0 / (1.0 - curvature_at(road, self.s) * self.ey)
 
     def accelerations(self, ev_s: float, ev_ey: float, ev_v: float) -> np.ndarray:
         """IDM acceleration of every TV [m/s^2] given the EV's arc length [m], lateral
@@ -90,7 +106,7 @@ class Traffic:
         n = self.n
         gap = np.full(n, np.inf)
         v_lead = self.v.copy()
-        ev_lanes = body_lanes(self.road, self.vehicle, ev_ey)
+        ev_lanes = body_lanes(self.road, self.vehicle, ev_ey, ev_s)
         for lane, idx in self._lanes:
             s, v = self.s[idx], self.v[idx]
             if len(idx) == 1 and lane not in ev_lanes:
@@ -128,3 +144,5 @@ class Traffic:
         a = self.accelerations(ev_s, ev_ey, ev_v)
         self.v = np.maximum(self.v + dt * a, 0.0)
         self.s = self.s + dt * self.v * self._sfac
+        if self.road.profile is not None:
+            self._follow_profile()

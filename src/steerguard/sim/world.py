@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..control.guard import SafetyMonitor
-from ..road import lane_of
+from ..road import curvature_at, lane_of
 from ..scenario.schema import Scenario
 from ..state import Observation, X
 from .driver import DriverModel, build_driver
@@ -82,7 +82,8 @@ class World:
     traffic : callable, optional
         ``traffic(scenario, ev_s0)`` builds the traffic model given the EV's arc length at
         t = 0 [m]; None: :class:`~steerguard.sim.traffic.Traffic`. The model has the
-        interface of ``Traffic`` (``n``, ``lane``, ``ey``, ``s``, ``v``, ``reset()``,
+        interface of ``Traffic`` (``n``, ``lane``, ``ey``, ``s``, ``v``, ``length``,
+        ``width``, ``reset()``,
         ``step(dt, ev_s, ev_ey, ev_v)``) and, if it has ``close()``, is closed by
         :meth:`close` (its ``s`` and ``v`` must stay readable).
     """
@@ -91,7 +92,8 @@ class World:
                  traffic: Callable[[Scenario, float], Any] | None = None) -> None:
         sc = self.scenario = scenario
         self.dt = sc.plant.dt
-        self.kappa = sc.road.curvature
+        self.kappa = curvature_at(sc.road, 0.0)  # kappa(s) at the EV's start, s = 0
+        self._profiled = sc.road.profile is not None
         self.plant = _plant(sc.vehicle, sc.steering, sc.plant, threading.get_ident())
         self._x0, tau_r0 = initial_state(self.plant, sc.ego_speed, self.kappa)
         self.driver: DriverModel = build_driver(sc, self._x0, tau_r0, self.plant)
@@ -111,6 +113,7 @@ class World:
         self.traffic.reset()
         self.sensors.reset()
         self.eps.reset()
+        self.kappa = curvature_at(self.scenario.road, float(self._x0[X.S]))
         self._pvec = self.plant.arm_vector(self.driver.relaxed_arm, self.kappa)
         self.tau_d_meas = 0.0
         """The EPS torque sensor's latest reading [Nm]."""
@@ -137,7 +140,8 @@ class World:
         """
         if self._record_all or solve:
             tr = self.traffic
-            self.sensors.record(t, self.x, self.kappa, self.tau_d_meas, tr.s, tr.v, tr.lane)
+            self.sensors.record(t, self.x, self.kappa, self.tau_d_meas, tr.s, tr.v, tr.lane,
+                                tr.ey, getattr(tr, "length", None), getattr(tr, "width", None))
 
     def observation(self, t: float) -> Observation:
         """What the controller sees at ``t`` [s] (measurements only).
@@ -163,6 +167,8 @@ class World:
             The controller's torque request [Nm].
         """
         x, dt, drv = self.x, self.dt, self.driver
+        if self._profiled:  # the road's curvature at the EV's s into the plant (1d), (1f)
+            self.kappa = self._pvec[4] = curvature_at(self.scenario.road, float(x[X.S]))
         tau_cmd, tau_c, m_out = self.eps.apply(t, move, self.tau_d_meas, float(x[X.VX]))
         th_d, th_d_dot = drv.intent(t, x, tau_c, dt)
         arms = drv.arms(tau_c, dt)
@@ -190,4 +196,4 @@ class World:
 
     def final_lane(self) -> int:
         """The lane the EV's CoG is in now [-]."""
-        return lane_of(self.scenario.road, float(self.x[X.EY]))
+        return lane_of(self.scenario.road, float(self.x[X.EY]), float(self.x[X.S]))
