@@ -257,7 +257,8 @@ class AngleMPC(Controller):
             float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX]), obs.targets, N, mp.Ts,
             self.road, self.vehicle, self.safety, self.idm,
         )
-        p = self._solver.pack(zeta0[:NXI], delta_drv, v_prev, obs.kappa, b.ey_min[1:],
+        kap = obs.kappa if self.road.profile is None else b.kappa[:N]  # map: kappa(s_i)
+        p = self._solver.pack(zeta0[:NXI], delta_drv, v_prev, kap, b.ey_min[1:],
                               b.ey_max[1:])
         kappa = p[NXI + 2:NXI + 2 + N]
 

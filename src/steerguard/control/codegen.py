@@ -406,7 +406,8 @@ class CompiledController(Controller):
             b = lateral_bounds(float(z[X.EY]), float(z[X.S]), float(z[X.VX]), obs.targets,
                                mp.N, mp.Ts, self.road, self.vehicle, self.safety, self.idm)
             j = 2 + NX
-            rec[j:j + mp.N] = np.broadcast_to(obs.kappa, (mp.N,))
+            kap = obs.kappa if self.road.profile is None else b.kappa[:mp.N]  # map: kappa(s_i)
+            rec[j:j + mp.N] = np.broadcast_to(kap, (mp.N,))
             rec[j + mp.N:j + 2 * mp.N] = b.ey_min[1:]
             rec[j + 2 * mp.N:] = b.ey_max[1:]
         return rec

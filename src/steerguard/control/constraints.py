@@ -14,7 +14,7 @@ import numpy as np
 
 from ..models.idm import idm_accel, preceding
 from ..params import IDMParams, RoadParams, SafetyParams, VehicleParams
-from ..road import has_lane, lane_of
+from ..road import curvature_at, has_lane, lane_centre, lane_of, lane_span
 from ..state import TargetObservation
 
 __all__ = ["Bounds", "box_extent", "predict_targets", "lateral_bounds"]
@@ -37,9 +37,12 @@ class Bounds:
     """Predicted TV speeds [m/s], shape (n_tv, N+1)."""
     home_lane: int
     """The EV's lane at the solve, relative to its starting lane [-]."""
+    kappa: np.ndarray | None = None
+    """Road curvature at the predicted EV arc lengths [1/m], shape (N+1,) (kappa_i of
+    (13b) for i = 0..N-1, from the road the controller knows)."""
 
 
-def box_extent(v_tv, v_ev, sp: SafetyParams):
+def box_extent(v_tv, v_ev, sp: SafetyParams, extra=0.0):
     """Rear and front extent of a TV's safety box [m] (9a), (9b); dv_t = v_t - v_e.
 
     Parameters
@@ -50,6 +53,9 @@ def box_extent(v_tv, v_ev, sp: SafetyParams):
         EV speed(s) along the road [m/s], broadcast against ``v_tv``.
     sp : SafetyParams
         Constant distance d0 [m] and time gap [s] of the box.
+    extra : float or array_like, optional
+        Added to both extents [m]: half of how much longer the TV is than the EV (d0 is
+        measured for two cars of the EV's length), broadcast against ``v_tv``; default 0.
 
     Returns
     -------
@@ -59,6 +65,8 @@ def box_extent(v_tv, v_ev, sp: SafetyParams):
     dv = np.asarray(v_tv, dtype=float) - np.asarray(v_ev, dtype=float)
     d_front = sp.d0 + sp.t_gap * np.maximum(0.0, dv)  # (9a)
     d_rear = sp.d0 - sp.t_gap * np.minimum(0.0, dv)  # (9b)
+    if np.any(extra):
+        d_front, d_rear = d_front + extra, d_rear + extra
     return d_rear, d_front
 
 
@@ -75,14 +83,15 @@ def predict_targets(
     """Predict TVs over N steps of Ts [s] by the IDM with forward Euler.
 
     Each TV keeps its current speed as desired speed (the controller cannot know the
-    driver's wish) and follows the TV ahead of it in its lane. When ``ev_s``/``ev_v``/
-    ``ev_lane`` are given, the EV (moving at constant speed) is a preceding vehicle too:
-    the paper's variant, off by default.
+    driver's wish) and follows the TV ahead of it in its lane (the lane of its CoG); a TV
+    standing still at the solve (a static obstacle) stays where it is. When
+    ``ev_s``/``ev_v``/``ev_lane`` are given, the EV (moving at constant speed) is a
+    preceding vehicle too: the paper's variant, off by default.
 
     Parameters
     ----------
     targets : tuple of TargetObservation
-        The TVs at the solve (arc length [m], speed [m/s], lane).
+        The TVs at the solve (arc length [m], speed [m/s], lane, length [m]).
     N : int
         Prediction horizon [steps].
     Ts : float
@@ -90,7 +99,8 @@ def predict_targets(
     idm : IDMParams
         IDM parameters of the prediction (8a).
     length : float
-        Car length [m] (every car's), for the bumper-to-bumper gaps.
+        Car length [m] of the EV and of every TV without its own length, for the
+        bumper-to-bumper gaps.
     ev_s : float, optional
         EV arc length at the solve [m].
     ev_v : float, optional
@@ -111,7 +121,10 @@ def predict_targets(
     s[:, 0] = [t.s for t in targets]
     v[:, 0] = [max(t.v, 0.0) for t in targets]
     v_des = np.maximum(v[:, 0], 0.1)
+    standing = v[:, 0] <= 0.0
     lanes = np.array([t.lane for t in targets])
+    own = any(t.length is not None for t in targets)
+    lens = np.array([length if t.length is None else t.length for t in targets])
     with_ev = ev_s is not None and ev_v is not None and ev_lane is not None
     for i in range(N):
         gap = np.full(n, np.inf)
@@ -120,18 +133,31 @@ def predict_targets(
             idx = np.flatnonzero(lanes == lane)
             pos = s[idx, i]
             spd = v[idx, i]
+            ln = lens[idx]
             if with_ev and lane == ev_lane:
                 pos = np.append(pos, ev_s + i * Ts * ev_v)
                 spd = np.append(spd, ev_v)
-            lead, g = preceding(pos, length)
+                ln = np.append(ln, length)
+            lead, g = preceding(pos, ln if own else length)
             for k, j in enumerate(idx):
                 if lead[k] >= 0:
                     gap[j] = g[k]
                     vl[j] = spd[lead[k]]
         a = idm_accel(v[:, i], v_des, gap, vl, idm)
         s[:, i + 1] = s[:, i] + Ts * v[:, i]
-        v[:, i + 1] = np.maximum(v[:, i] + Ts * a, 0.0)
+        v[:, i + 1] = np.where(standing, 0.0, np.maximum(v[:, i] + Ts * a, 0.0))
     return s, v
+
+
+def _occupied(road: RoadParams, lane: int, s_tv: np.ndarray, ey_tv: np.ndarray,
+              half: np.ndarray) -> np.ndarray:
+    """Whether each TV's body overlaps lane ``lane`` at its predicted s (shape of s_tv).
+
+    The body spans ``ey_tv - half`` to ``ey_tv + half`` [m] (road-aligned); touching a
+    boundary is not overlapping, and a lane of width 0 is never occupied.
+    """
+    lo, hi = lane_span(road, lane, s_tv)
+    return (ey_tv - half + 1e-12 < hi) & (ey_tv + half - 1e-12 > lo) & (hi > lo)
 
 
 def lateral_bounds(
@@ -182,27 +208,49 @@ def lateral_bounds(
         e_y bounds [m] at indices 0..N and the predictions they come from.
     """
     w, wc, mg = road.lane_width, vehicle.width, safety.margin
-    home = lane_of(road, ey0)
+    home = lane_of(road, ey0, s0)
     s_ev = s0 + Ts * vx0 * np.arange(N + 1)  # constant speed (docs/equations.md section 9)
     # The paper's variant predicts the TVs with the EV (at constant speed) as a leader.
     ev = dict(ev_s=s0, ev_v=vx0, ev_lane=home) if safety.tv_yields_to_ev else {}
     s_tv, v_tv = predict_targets(
         targets, N, Ts, idm, vehicle.length, **ev,
     )
-    lanes = np.array([t.lane for t in targets], dtype=int)
-    d_rear, d_front = box_extent(v_tv, vx0, safety)
-    covered = (s_ev >= s_tv - d_rear) & (s_ev <= s_tv + d_front)  # s_e,i in S_t,i
+    n = len(targets)
+    # Each TV's body: its own size (default the EV's), its lateral position held over the
+    # horizon (the lane centre at its predicted s where it has none).
+    half = np.array([[0.5 * (wc if t.width is None else t.width)] for t in targets])
+    extra = np.array([[0.0 if t.length is None else 0.5 * (t.length - vehicle.length)]
+                      for t in targets]).reshape(n, 1)
+    ey_tv = np.empty((n, N + 1))
+    for k, t in enumerate(targets):
+        ey_tv[k] = lane_centre(road, t.lane, s_tv[k]) if t.ey is None else t.ey
+    d_rear, d_front = box_extent(v_tv, vx0, safety, extra if n else 0.0)
+    covered = (s_ev >= s_tv - d_rear) & (s_ev <= s_tv + d_front)  # s_e,i in S_t,i (9)
 
     def usable(lane: int) -> np.ndarray:
         if not has_lane(road, lane):
             return np.zeros(N + 1, dtype=bool)
-        if lanes.size == 0:
-            return np.ones(N + 1, dtype=bool)
-        return ~np.any(covered[lanes == lane], axis=0)
+        free = np.ones(N + 1, dtype=bool)
+        if road.profile is not None:  # the car fits in the lane where it is predicted
+            lo, hi = lane_span(road, lane, s_ev)
+            free = hi - lo >= wc + 2.0 * mg
+        if n == 0:
+            return free
+        in_lane = _occupied(road, lane, s_tv, ey_tv, half.reshape(n, 1))
+        return free & ~np.any(covered & in_lane, axis=0)
 
-    centre = home * w
-    narrow = 0.5 * (w - wc) - mg  # (10a), (10b) first case, less the margin
-    wide = 1.5 * w - 0.5 * wc - mg  # (10b) second case, less the margin
-    ey_max = centre + np.where(usable(home + 1), wide, narrow)
-    ey_min = centre - np.where(usable(home - 1), wide, narrow)
-    return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home)
+    kappa = curvature_at(road, s_ev)
+    if road.profile is None:
+        centre = home * w
+        narrow = 0.5 * (w - wc) - mg  # (10a), (10b) first case, less the margin
+        wide = 1.5 * w - 0.5 * wc - mg  # (10b) second case, less the margin
+        ey_max = centre + np.where(usable(home + 1), wide, narrow)
+        ey_min = centre - np.where(usable(home - 1), wide, narrow)
+        return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, kappa)
+    # Along s (10): the home lane's edges, or the far edge of a free neighbouring lane.
+    r, left = lane_span(road, home, s_ev)
+    rr, _ = lane_span(road, home - 1, s_ev)
+    _, ll = lane_span(road, home + 1, s_ev)
+    ey_max = np.where(usable(home + 1), ll, left) - 0.5 * wc - mg
+    ey_min = np.where(usable(home - 1), rr, r) + 0.5 * wc + mg
+    return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, kappa)

@@ -340,7 +340,9 @@ class TorqueMPC(Controller):
         probe = self.adaptation.probe_moves(float(obs.t), m, mp.Ts)
         if np.any(np.abs(self._plan.w[:N]) > PROBE_PAUSE_NM):
             probe = np.zeros(m)  # an intervention is planned or under way: do not probe
-        p = self.ocp.pack(zeta0, u_prev - self._last_probe, obs.kappa, b.ey_min[1:],
+        # kappa_i: measured (constant road) or from the map at the predicted s_i (profile).
+        kap = obs.kappa if self.road.profile is None else b.kappa[:N]
+        p = self.ocp.pack(zeta0, u_prev - self._last_probe, kap, b.ey_min[1:],
                           b.ey_max[1:], model, w)
 
         res, solve_ms, failure = attempt_solve(self._solver.solve, p, self._plan.w,

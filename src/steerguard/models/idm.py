@@ -105,8 +105,9 @@ def preceding(s: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
     ----------
     s : ndarray
         CoG positions along the lane [m].
-    length : float
-        Car length [m].
+    length : float or array_like
+        Car length [m], one for all or one per vehicle (the gap is then between the
+        bumpers: half of each car's length from its CoG).
 
     Returns
     -------
@@ -120,7 +121,8 @@ def preceding(s: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
     lead = np.full(n, -1)
     gap = np.full(n, np.inf)
     order = np.argsort(s, kind="stable")
+    per_car = np.ndim(length) > 0
     for a, b in zip(order[:-1], order[1:], strict=True):
         lead[a] = b
-        gap[a] = s[b] - s[a] - length
+        gap[a] = s[b] - s[a] - (0.5 * (length[a] + length[b]) if per_car else length)
     return lead, gap

@@ -73,7 +73,7 @@ from ..params import (
     VehicleParams,
 )
 from ..registry import load_entry, register_driver_name, register_driver_record
-from ..road import lane_of
+from ..road import curvature_at, lane_centre, lane_of
 from ..scenario.schema import Scenario, ScenarioError
 from ..state import DriverReport, X
 from .plant import Plant
@@ -285,12 +285,17 @@ class Driver(DriverModel):
         self.params, self.road = params, road
         self.relaxed_arm = arm
         self.amplitude = amplitude
-        self.theta_ff = theta_ff
+        self.theta_ff = self._ff0 = theta_ff
         L = vehicle.lf + vehicle.lr
         # Understeer gradient [rad s^2/m] for two tyres per axle; the lateral acceleration
         # per wheel angle is vx^2 / ((L + K vx^2) i_s).
         K = vehicle.m / L * (vehicle.lr / (2 * vehicle.Cf) - vehicle.lf / (2 * vehicle.Cr))
         self._g = steering.ratio * (L + K * speed**2) / max(speed, 0.1) ** 2
+        # On a road profile he adds the steady wheel angle of the curvature where he is,
+        # i_s (L + K vx^2) d kappa, to the hold of the start (the driver knows his car).
+        self._ff_slope = steering.ratio * (L + K * speed**2)
+        self._kappa0 = curvature_at(road, 0.0)
+        self._s = 0.0
         self._w2 = params.lk_bandwidth**2
         self._2zw = 2.0 * params.lk_damping * params.lk_bandwidth
         self.reset()
@@ -376,7 +381,7 @@ class Driver(DriverModel):
         float
             Wheel angle [rad].
         """
-        e = x[X.EY] - lane * self.road.lane_width
+        e = x[X.EY] - lane_centre(self.road, lane, float(x[X.S]))
         e_dot = x[X.VX] * math.sin(x[X.EPSI]) + x[X.VY] * math.cos(x[X.EPSI])  # (1e)
         return self.theta_ff - self._g * (self._w2 * e + self._2zw * e_dot)
 
@@ -399,7 +404,8 @@ class Driver(DriverModel):
     def _lane_keeping_perceived(self, lane: int) -> float:
         """:meth:`lane_keeping` on the perceived e_y and e_y' [rad]."""
         p = self.params
-        e = _dead_band(self._perceived[0] - lane * self.road.lane_width, p.lk_threshold_ey)
+        e = _dead_band(self._perceived[0] - lane_centre(self.road, lane, self._s),
+                       p.lk_threshold_ey)
         e_dot = _dead_band(self._perceived[1], p.lk_threshold_rate)
         return self.theta_ff - self._g * (self._w2 * e + self._2zw * e_dot)
 
@@ -443,6 +449,10 @@ class Driver(DriverModel):
         """
         p = self.params
         self._perceive(x, dt)  # every step: what he sees now, he acts on after the delay
+        if self.road.profile is not None:  # the lane and the curvature where he is
+            self._s = float(x[X.S])
+            self.theta_ff = self._ff0 + self._ff_slope * (
+                curvature_at(self.road, self._s) - self._kappa0)
         if p.resist_torque > 0.0:
             self._resist(t, tau_c, dt)
         if p.maneuver == "lane-change" and self.blend_from is None:
@@ -453,7 +463,7 @@ class Driver(DriverModel):
                 if self.t_felt is not None and t >= self.t_felt + p.reaction_time:
                     # Gives up: keeps the lane his car is in now.
                     self.t_yield = t
-                    self.target_lane = lane_of(self.road, x[X.EY])
+                    self.target_lane = lane_of(self.road, x[X.EY], float(x[X.S]))
                     self.blend_from = t
             if self.blend_from is None and t >= end:
                 self.target_lane = p.sign
@@ -503,19 +513,28 @@ def calibrate_amplitude(params: DriverParams, vehicle: VehicleParams, steering: 
     cornering.
     """
     pl = Plant(vehicle, steering, plant)
-    x0, tau_r = pl.steady_state(speed, road.curvature)
+    kappa0 = curvature_at(road, 0.0)
+    x0, tau_r = pl.steady_state(speed, kappa0)
     arm = arm_impedance(params, steering, plant)
     theta_ff = x0[X.THETA] + (1.0 - arm.comp) * tau_r / arm.k
-    pv = pl.arm_vector(arm, road.curvature)
+    pv = pl.arm_vector(arm, kappa0)
     n = int(round(params.duration / plant.dt))
     target = params.sign * road.lane_width
+    profiled = road.profile is not None
+    if profiled:  # where the manoeuvre happens on the road: from s at its start
+        x0 = x0.copy()
+        x0[X.S] = params.start * speed
 
     def ey_end(a: float) -> float:
         d = Driver(params, vehicle, steering, road, speed, theta_ff, a)
         x = x0.copy()
         for k in range(n):
+            if profiled:
+                pv[4] = curvature_at(road, float(x[X.S]))
             th_d, rate = d.intent(params.start + k * plant.dt, x, 0.0, plant.dt)
             x = pl.step(x, 0.0, th_d, rate, pv)[0]
+        if profiled:  # one lane over: the centre of the neighbouring lane there
+            return float(x[X.EY]) - float(lane_centre(road, params.sign, float(x[X.S]))) + target
         return float(x[X.EY])
 
     # Kinematic first guess: e_y(T) = vx^2 A T^2 / (2 pi L i_s).

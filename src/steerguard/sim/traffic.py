@@ -3,11 +3,12 @@ lanes to both sides, numbered relative to the EV's starting lane (docs/equations
 section 9).
 
 Each TV drives at its lane centre (e_y = lane * lane_width, or the centre of its lane at
-its s on a road profile) and follows the IDM behind its preceding vehicle in its lane. The EV becomes a reacting TV's preceding vehicle once the
-EV's body enters that TV's lane ahead of it. Positions ``s`` are arc lengths along the
-EV's starting-lane centre line, like the EV's own ``s``; on a curved road a TV in lane j
-covers that line at v / (1 - kappa e_y) (the factor of (1f)), with kappa and e_y at its own
-s on a road profile. Every TV has the EV's size (``length``, ``width`` per TV).
+its s on a road profile) and follows the IDM behind its preceding vehicle in its lane. The
+EV becomes a reacting TV's preceding vehicle once the EV's body enters that TV's lane
+ahead of it. Positions ``s`` are arc lengths along the EV's starting-lane centre line, like
+the EV's own ``s``; on a curved road a TV in lane j covers that line at v / (1 - kappa e_y)
+(the factor of (1f)), with kappa and e_y at its own s on a road profile. Every TV has the
+EV's size (``length``, ``width`` per TV).
 """
 
 from __future__ import annotations
