@@ -19,7 +19,7 @@ import numpy as np
 from .params import RoadParams, VehicleParams
 
 __all__ = ["curvature_at", "boundaries_at", "lane_of", "lane_span", "lane_centre",
-           "body_lanes", "has_lane"]
+           "body_lanes", "body_span", "has_lane"]
 
 
 def _interp_rows(road: RoadParams, s):
@@ -200,6 +200,55 @@ def body_lanes(road: RoadParams, vehicle: VehicleParams, ey: float, s: float = 0
         if left > r:
             out.add(j)
     return out
+
+
+def body_span(road: RoadParams, width: float, ey, s_body, s_at=None):
+    """The lateral extent [m] of the lanes a road-aligned body touches, step by step: the
+    right edge of its rightmost and the left edge of its leftmost lane.
+
+    Parameters
+    ----------
+    road : RoadParams
+        The road.
+    width : float
+        The body's width [m].
+    ey : array_like
+        Lateral offset of the body's centre per step [m].
+    s_body : array_like
+        Its arc length per step [m] (which lanes it touches there).
+    s_at : array_like, optional
+        Arc length per step where the edges are read [m] (e.g. another car's, beside it);
+        default ``s_body``.
+
+    Returns
+    -------
+    lo, hi : ndarray
+        Right and left edge [m], the broadcast shape of the inputs.
+    """
+    ey, s_body = np.broadcast_arrays(np.asarray(ey, dtype=float),
+                                     np.asarray(s_body, dtype=float))
+    s_at = s_body if s_at is None else np.broadcast_to(np.asarray(s_at, dtype=float), ey.shape)
+    lo, hi = np.empty(ey.shape), np.empty(ey.shape)
+    vp = _BODY
+    if road.profile is None:  # the edges do not depend on s
+        cache: dict[float, tuple[float, float]] = {}
+        for k in np.ndindex(ey.shape):
+            e = float(ey[k])
+            if e not in cache:
+                lanes = body_lanes(road, vp, e, width=width)
+                cache[e] = (lane_span(road, min(lanes))[0], lane_span(road, max(lanes))[1])
+            lo[k], hi[k] = cache[e]
+        return lo, hi
+    for k in np.ndindex(ey.shape):
+        lanes = body_lanes(road, vp, float(ey[k]), float(s_body[k]), width=width)
+        if not lanes:  # only on lanes of width 0: the lane of its centre
+            lanes = {lane_of(road, float(ey[k]), float(s_body[k]))}
+        lo[k] = lane_span(road, min(lanes), float(s_at[k]))[0]
+        hi[k] = lane_span(road, max(lanes), float(s_at[k]))[1]
+    return lo, hi
+
+
+_BODY = VehicleParams()  # body_lanes' default width, replaced by body_span's own
 
 
 def has_lane(road: RoadParams, lane: int) -> bool:

@@ -53,7 +53,7 @@ from scipy import signal
 from ..control.constraints import box_extent
 from ..params import MPCParams, RoadParams, SafetyParams, VehicleParams
 from ..record.log import RunLog
-from ..road import lane_span
+from ..road import body_span, lane_of
 
 __all__ = ["lateral_iso", "lane_measures", "torque_measures", "ENTRY_DEPTH_M",
            "AY_LIMIT", "JERK_LIMIT", "ISO_FS_HZ"]
@@ -155,8 +155,9 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
     start_depth, start_rate, start_ttb = -math.inf, None, math.inf
     for i in range(log.n_tv):
         st, vt = log.tv_s[:, i], log.tv_v[:, i]
-        lane = int(round(log.tv_ey[0, i] / road.lane_width))
-        lo, hi = lane_span(road, lane)
+        # The lanes its body touches at each step, at the EV's s; its side: where it starts.
+        lo, hi = body_span(road, vp.width, log.tv_ey[:, i], st, s)
+        lane = lane_of(road, float(log.tv_ey[0, i]), float(st[0]))
         overlap = np.minimum(top, hi) - np.maximum(bot, lo)
         sharing = overlap > ENTRY_DEPTH_M
         d_rear, d_front = box_extent(vt, vx, safety)  # (9a), (9b)

@@ -20,7 +20,7 @@ from ..control.constraints import box_extent
 from ..control.identification import equivalent_from_plant
 from ..params import MonitorParams
 from ..record.log import RunLog, write_atomic
-from ..road import lane_span
+from ..road import body_span, lane_centre, lane_of
 from .measures import lane_measures, lateral_iso, torque_measures
 
 __all__ = ["summarize", "write_summary", "rectangle_distance", "SUMMARY_KEYS",
@@ -152,7 +152,9 @@ def summarize(log: RunLog) -> dict:
         for i in range(log.n_tv):
             tv = _corners(log.tv_s[:, i], log.tv_ey[:, i], zero, vp.length, vp.width)
             dists.append(rectangle_distance(ev, tv))
-            lo, hi = lane_span(road, int(round(log.tv_ey[0, i] / road.lane_width)))
+            # The lanes its body touches at each step (its own lane, or two while it
+            # changes lanes), at the EV's s.
+            lo, hi = body_span(road, vp.width, log.tv_ey[:, i], log.tv_s[:, i], s)
             in_lane = (ey + hw > lo) & (ey - hw < hi)
             d_rear, d_front = box_extent(log.tv_v[:, i], vx, safety)  # (9a), (9b)
             in_box |= in_lane & (s >= log.tv_s[:, i] - d_rear) & (s <= log.tv_s[:, i] + d_front)
@@ -171,7 +173,7 @@ def summarize(log: RunLog) -> dict:
     sm = np.asarray(log.solve_ms, dtype=float)
     sm = sm[np.isfinite(sm)]
     no_solver = kind == "none" or sm.size == 0
-    final_lane = int(math.floor(ey[-1] / road.lane_width + 0.5))
+    final_lane = lane_of(road, float(ey[-1]), float(s[-1]))
     drv = sc.driver
     target = drv.sign if drv.maneuver == "lane-change" else 0
     out = {
@@ -191,7 +193,8 @@ def summarize(log: RunLog) -> dict:
         "final_ey_m": float(ey[-1]),
         "final_lane": final_lane,
         "lane_change_completed": bool(target != 0 and final_lane == target
-                                      and abs(ey[-1] - target * road.lane_width) < 0.3),
+                                      and abs(ey[-1] - lane_centre(road, target, s[-1]))
+                                      < 0.3),
         "intervention_end_s": float(t[act[-1]]) if act.size else None,
         "max_abs_theta_rad": float(np.max(np.abs(log.column("theta")))),
         "duration_s": float(t[-1]) if t.size else 0.0,
