@@ -198,6 +198,9 @@ def calibrate_robot(robot: RobotParams, dp: DriverParams, vehicle: VehicleParams
     if road.curvature != 0.0:
         raise ValueError(f"RobotParams: the steering robot's profile is for a straight road "
                          f"(road.curvature = {road.curvature} 1/m)")
+    if road.profile is not None and any(road.profile.kappa):
+        raise ValueError("RobotParams: the steering robot's profile is for a straight road "
+                         "(road.profile.kappa is not 0)")
     pl = Plant(vehicle, steering, plant)
     x0, _ = pl.steady_state(speed, 0.0)
     arm = arm_impedance(dp, steering, plant)

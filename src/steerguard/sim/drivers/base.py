@@ -35,6 +35,7 @@ from dataclasses import asdict
 import numpy as np
 
 from ...params import ArmImpedance, DriverParams, LibraryDriverParams, RoadParams
+from ...road import lane_centre
 from ...state import DriverReport, X
 from ..driver import DriverModel
 
@@ -149,18 +150,34 @@ class LibraryDriver(DriverModel):
         m = self.manoeuvre
         return self.sign * self.road.lane_width * quintic((t - m.start) / m.duration)
 
-    def path(self, t: float) -> float:
+    def _offset(self, t: float) -> float:
+        """His planned e_y at ``t`` [m] on the constant road (with his reaction)."""
+        if self.t_abort is not None:
+            return self._y_abort * (1.0 - quintic((t - self.t_abort)
+                                                  / self.params.return_time))
+        return self.planned(t) * self._scale
+
+    def path(self, t: float, s: float = 0.0) -> float:
         """His target e_y at time ``t`` [m] as he plans it now (with his reaction).
 
         Parameters
         ----------
         t : float
             A time, usually ahead of now [s].
+        s : float, optional
+            The arc length [m] where he will be then; on a road profile the path runs
+            between the lane centres there (his lane's and the target lane's; lanes that
+            narrow or end included). Ignored on a constant road.
         """
-        if self.t_abort is not None:
-            return self._y_abort * (1.0 - quintic((t - self.t_abort)
-                                                  / self.params.return_time))
-        return self.planned(t) * self._scale
+        y = self._offset(t)
+        if self.road.profile is None:
+            return y
+        c0 = lane_centre(self.road, 0, s)
+        if self.sign == 0:
+            return c0
+        # The fraction of the lane change done, between the two lane centres at s.
+        c1 = lane_centre(self.road, self.sign, s)
+        return c0 + (c1 - c0) * y / (self.sign * self.road.lane_width)
 
     # ------------------------------------------------------------------ perception
     def perceive(self, x: np.ndarray, dt: float) -> np.ndarray:
@@ -282,7 +299,7 @@ class LibraryDriver(DriverModel):
         """When he felt, aborted and resisted, the lane he steers to at the end, arms."""
         w = self.road.lane_width
         return DriverReport(felt_s=self.t_felt, yield_s=self.t_abort, resist_s=self.t_resist,
-                            target_lane=int(round(self.path(math.inf) / w)),
+                            target_lane=int(round(self._offset(math.inf) / w)),
                             arm=asdict(self.relaxed_arm))
 
     @staticmethod

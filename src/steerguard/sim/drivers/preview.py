@@ -24,6 +24,7 @@ from scipy.linalg import expm
 from ...docfill import fill_doc
 from ...models.bicycle import bicycle_rhs
 from ...params import PreviewDriverParams, VehicleParams
+from ...road import curvature_at
 from ...state import X
 from ..driver import FACTORY_PARAMS, arm_impedance
 from .base import LibraryDriver, held_angle, record
@@ -118,8 +119,13 @@ class PreviewDriver(LibraryDriver):
             Perceived state.
         """
         z = xp[list(_Z)]
-        y = np.array([self.path(t + e) for e in self._eta])
-        free = self._F @ z + self._h * self.road.curvature
+        if self.road.profile is None:
+            y = np.array([self.path(t + e) for e in self._eta])
+            free = self._F @ z + self._h * self.road.curvature
+        else:  # his path along the road ahead, the curvature on the way to each point
+            s, v = float(xp[X.S]), max(float(xp[X.VX]), 0.1)
+            y = np.array([self.path(t + e, s + v * e) for e in self._eta])
+            free = self._F @ z + self._h * curvature_at(self.road, s + 0.5 * v * self._eta)
         return float(self._g @ (y - free)) / self._gg
 
     def command(self, t: float, xp: np.ndarray, dt: float) -> float:

@@ -24,6 +24,7 @@ import numpy as np
 
 from ...docfill import fill_doc
 from ...params import TwoPointDriverParams
+from ...road import curvature_at
 from ...state import X
 from ..driver import FACTORY_PARAMS, arm_impedance
 from .base import LibraryDriver, held_angle, record
@@ -59,7 +60,13 @@ class TwoPointDriver(LibraryDriver):
         """
         ey, epsi = self.lateral(xp)
         v = max(float(xp[X.VX]), 0.1)
-        lateral = self.path(t + distance / v) - ey + 0.5 * self.road.curvature * distance**2
+        if self.road.profile is None:
+            lateral = (self.path(t + distance / v) - ey
+                       + 0.5 * self.road.curvature * distance**2)
+        else:  # the point ahead on the road: its lane centre, the curvature on the way
+            s = float(xp[X.S])
+            lateral = (self.path(t + distance / v, s + distance) - ey
+                       + 0.5 * curvature_at(self.road, s + 0.5 * distance) * distance**2)
         return math.atan2(lateral, distance) - epsi
 
     def command(self, t: float, xp: np.ndarray, dt: float) -> float:
