@@ -98,10 +98,12 @@ def lane_of(road: RoadParams, ey: float, s: float = 0.0) -> int:
         return int(math.floor(ey / road.lane_width + 0.5))
     b = _interp_rows(road, s)
     w = road.lane_width
+    # Beyond the edges, virtual lanes of the nominal width; a line belongs to the lane on
+    # its left, as on the constant road (1e-9: the rounding of the division).
     if ey < b[0]:
-        return -road.lanes_right - 1 - int((b[0] - ey) // w)
+        return -road.lanes_right - int(math.ceil((b[0] - ey) / w - 1e-9))
     if ey >= b[-1]:
-        return road.lanes_left + 1 + int((ey - b[-1]) // w)
+        return road.lanes_left + 1 + int(math.floor((ey - b[-1]) / w + 1e-9))
     return int(np.searchsorted(b, ey, side="right")) - 1 - road.lanes_right
 
 
