@@ -33,7 +33,7 @@ from ..models.augmented import euler_step
 from ..params import IDMParams, MPCParams, RoadParams, SafetyParams, SteeringParams, VehicleParams
 from ..record.files import replace_with
 from ..record.log import RunLog
-from ..road import has_lane, lane_of
+from ..road import body_span, has_lane, lane_of, lane_span
 from ..state import STATE_FIELDS, TargetObservation, X
 
 __all__ = [
@@ -324,10 +324,16 @@ def _tightened(log: RunLog, p: _Params) -> np.ndarray:
     narrow = 0.5 * (w - p.vehicle.width) - p.safety.margin
     out = np.zeros(len(log.plan_t), dtype=bool)
     for j in range(len(log.plan_t)):
-        home = lane_of(p.road, float(log.plan_x[j, 0, X.EY]))
-        c = home * w
-        hi = log.plan_ey_max[j, 1:] - c <= narrow + 1e-6
-        lo = c - log.plan_ey_min[j, 1:] <= narrow + 1e-6
+        home = lane_of(p.road, float(log.plan_x[j, 0, X.EY]), float(log.plan_x[j, 0, X.S]))
+        if p.road.profile is None:
+            c = home * w
+            hi = log.plan_ey_max[j, 1:] - c <= narrow + 1e-6
+            lo = c - log.plan_ey_min[j, 1:] <= narrow + 1e-6
+        else:  # the home lane's own edges at the predicted s (10)
+            r, left = lane_span(p.road, home, log.plan_x[j, 1:, X.S])
+            inset = 0.5 * p.vehicle.width + p.safety.margin
+            hi = log.plan_ey_max[j, 1:] <= left - inset + 1e-6
+            lo = log.plan_ey_min[j, 1:] >= r + inset - 1e-6
         out[j] = (has_lane(p.road, home + 1) and bool(np.any(hi))) or (
             has_lane(p.road, home - 1) and bool(np.any(lo)))
     return out
@@ -417,12 +423,24 @@ class _TopView:
                                    + [r.tv_s.ravel() for r in runs.values()])
             s_lo, s_hi = float(np.nanmin(s_all)) - 200.0, float(np.nanmax(s_all)) + 200.0
         edges, dividers = _lane_markings(road)
-        ax.fill_between([s_lo, s_hi], edges[0], edges[1], color="0.93", zorder=0)
-        for e in edges:
-            ax.plot([s_lo, s_hi], [e, e], color="k", lw=1.5, zorder=1)
-        for d in dividers:
-            ax.plot([s_lo, s_hi], [d, d], color="k", lw=1.0, ls=(0, (8, 6)), zorder=1)
-        ax.set_ylim(edges[0] - 0.4, edges[1] + 0.4)
+        self._lines: list = []  # a road profile's lane lines, moved with the EV if relative
+        if road.profile is None:
+            ax.fill_between([s_lo, s_hi], edges[0], edges[1], color="0.93", zorder=0)
+            for e in edges:
+                ax.plot([s_lo, s_hi], [e, e], color="k", lw=1.5, zorder=1)
+            for d in dividers:
+                ax.plot([s_lo, s_hi], [d, d], color="k", lw=1.0, ls=(0, (8, 6)), zorder=1)
+            ax.set_ylim(edges[0] - 0.4, edges[1] + 0.4)
+        else:  # the lane boundaries along s, edges solid, dividers dashed
+            ps, _, pb = road.profile.arrays()
+            self._road_s, self._road_b = ps, pb
+            for i in range(pb.shape[0]):
+                edge = i in (0, pb.shape[0] - 1)
+                self._lines.append(ax.plot(ps, pb[i], color="k", lw=1.5 if edge else 1.0,
+                                           ls="-" if edge else (0, (8, 6)), zorder=1)[0])
+            ax.set_ylim(float(pb[0].min()) - 0.4, float(pb[-1].max()) + 0.4)
+            if relative:
+                self.dynamic.extend(self._lines)
 
         def poly(**kw):
             return ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, **kw))
@@ -508,17 +526,20 @@ class _TopView:
         off = s_ev if self.relative else 0.0
         # Primary run's TVs
         targets = []
+        if self.relative and self._lines:
+            for i, line in enumerate(self._lines):
+                line.set_data(self._road_s - off, self._road_b[i])
         for i in range(log.n_tv):
             s_t = _interp(log, t, log.tv_s[:, i])
             ey_t = _interp(log, t, log.tv_ey[:, i])
             v_t = _interp(log, t, log.tv_v[:, i])
-            lane = lane_of(p.road, ey_t)
-            targets.append(TargetObservation(id=i, s=s_t, v=v_t, lane=lane))
+            lane = lane_of(p.road, ey_t, s_t)
+            targets.append(TargetObservation(id=i, s=s_t, v=v_t, lane=lane, ey=ey_t))
             self.tv_body[i].set_xy(_car_corners(s_t - off, ey_t, 0.0, L, W))
             d_rear, d_front = box_extent(v_t, vx_ev, p.safety)  # (9), with the EV's speed
-            self.tv_box[i].set_bounds(s_t - float(d_rear) - off,
-                                      (lane - 0.5) * p.road.lane_width,
-                                      float(d_rear + d_front), p.road.lane_width)
+            lo, hi = body_span(p.road, W, ey_t, s_t)  # the lanes its body touches
+            self.tv_box[i].set_bounds(s_t - float(d_rear) - off, float(lo),
+                                      float(d_rear + d_front), float(hi - lo))
         if targets:
             # The controller's TV prediction (IDM, not counting on the TV yielding).
             s_p, _ = predict_targets(tuple(targets), N, p.mpc.Ts, p.idm, L)
