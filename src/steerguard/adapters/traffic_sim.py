@@ -147,7 +147,8 @@ class SumoTraffic:
     Raises
     ------
     ValueError
-        For a TV that does not react to the EV (``reacts = false``): every SUMO vehicle
+        For a road profile (the SUMO network is built of constant lanes). For a TV that does
+        not react to the EV (``reacts = false``): every SUMO vehicle
         brakes for a leader in its way, so that cannot be expressed.
     RuntimeError
         When libsumo or netconvert is missing, or netconvert fails.
@@ -158,6 +159,9 @@ class SumoTraffic:
                  dt: float, duration: float, ev_speed: float,
                  options: SumoOptions = SumoOptions(), workdir: str | Path | None = None
                  ) -> None:
+        if road.profile is not None:
+            raise ValueError("road.profile: SUMO traffic runs on a road of constant curvature "
+                             "and lane width (use our own traffic)")
         for i, t in enumerate(targets):
             if not t.reacts:
                 raise ValueError(f"targets.{i}.reacts = false: SUMO traffic cannot express a "
