@@ -9,6 +9,7 @@ the paper's tables.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, fields
 from typing import ClassVar
@@ -316,6 +317,20 @@ class RoadProfile:
                "rows ordered right to left (every lane width >= 0 m)")
         # Arrays for the lookups (not fields: equality and hashing use the tuples).
         object.__setattr__(self, "_arrays", (np.array(s), np.array(k), np.array(b)))
+
+    def at(self, s: float) -> tuple[int, float]:
+        """Interval and weight of a scalar ``s`` [m] (clamped to the samples): the value at
+        ``s`` is ``(1 - w) y[i] + w y[i + 1]`` [-]. Plain floats: fast at every step.
+
+        Parameters
+        ----------
+        s : float
+            Arc length [m].
+        """
+        ss = self.s
+        x = min(max(float(s), ss[0]), ss[-1])
+        i = min(bisect.bisect_right(ss, x) - 1, len(ss) - 2)
+        return i, (x - ss[i]) / (ss[i + 1] - ss[i])
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``s`` [m], ``kappa`` [1/m] and ``boundaries`` [m] (rows x samples) as arrays."""

@@ -12,6 +12,7 @@ in virtual lanes of the nominal width beyond them (they never exist, :func:`has_
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -48,6 +49,10 @@ def curvature_at(road: RoadParams, s):
     """
     if road.profile is None:
         return road.curvature if np.ndim(s) == 0 else np.full(np.shape(s), road.curvature)
+    if np.ndim(s) == 0:
+        pr = road.profile
+        i, w = pr.at(s)
+        return (1.0 - w) * pr.kappa[i] + w * pr.kappa[i + 1]
     ss, kk, _ = road.profile.arrays()
     k = np.interp(s, ss, kk)
     return float(k) if np.ndim(s) == 0 else k
@@ -96,7 +101,8 @@ def lane_of(road: RoadParams, ey: float, s: float = 0.0) -> int:
     """
     if road.profile is None:
         return int(math.floor(ey / road.lane_width + 0.5))
-    b = _interp_rows(road, s)
+    i, f = road.profile.at(s)
+    b = [(1.0 - f) * r[i] + f * r[i + 1] for r in road.profile.boundaries]
     w = road.lane_width
     # Beyond the edges, virtual lanes of the nominal width; a line belongs to the lane on
     # its left, as on the constant road (1e-9: the rounding of the division).
@@ -104,7 +110,7 @@ def lane_of(road: RoadParams, ey: float, s: float = 0.0) -> int:
         return -road.lanes_right - int(math.ceil((b[0] - ey) / w - 1e-9))
     if ey >= b[-1]:
         return road.lanes_left + 1 + int(math.floor((ey - b[-1]) / w + 1e-9))
-    return int(np.searchsorted(b, ey, side="right")) - 1 - road.lanes_right
+    return bisect.bisect_right(b, ey) - 1 - road.lanes_right
 
 
 def lane_span(road: RoadParams, lane: int, s=0.0):
@@ -131,8 +137,21 @@ def lane_span(road: RoadParams, lane: int, s=0.0):
         if np.ndim(s) == 0:
             return lo, hi
         return np.full(np.shape(s), lo), np.full(np.shape(s), hi)
-    b = _interp_rows(road, s)
     j = lane + road.lanes_right
+    if np.ndim(s) == 0:  # plain floats from the two rows (fast at every step)
+        rows = road.profile.boundaries
+        i, f = road.profile.at(s)
+        last = len(rows) - 1
+
+        def edge(r: int) -> float:
+            return (1.0 - f) * rows[r][i] + f * rows[r][i + 1]
+
+        if j < 0:
+            return edge(0) + j * w, edge(0) + (j + 1) * w
+        if j >= last:
+            return edge(last) + (j - last) * w, edge(last) + (j - last + 1) * w
+        return edge(j), edge(j + 1)
+    b = _interp_rows(road, s)
     last = b.shape[0] - 1
     if j < 0:
         lo, hi = b[0] + (j * w), b[0] + (j + 1) * w
