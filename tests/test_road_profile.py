@@ -351,3 +351,56 @@ def test_ego_speed_range_still_holds_on_a_profile(tmp_path, capsys, speed):
     assert main(["run", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert "ego.speed" in err and "5 to 60 m/s" in err and len(err.splitlines()) == 1
+
+
+# ------------------------------------------ a TV's position and size reach the controller
+
+def test_validator_keeps_a_tvs_position_and_size_and_drops_bad_ones():
+    from steerguard.control.validation import MeasurementValidator
+    from steerguard.state import NX, Observation, X
+
+    x = np.zeros(NX)
+    x[X.VX] = 10.6
+    good = TargetObservation(1, 20.0, 12.0, 1, ey=2.9, length=14.6, width=2.5)
+    res = MeasurementValidator().check(Observation(0.0, x, targets=(good,)))
+    assert res.obs.targets == (good,)
+    for bad in (replace(good, ey=float("nan")), replace(good, width=0.0),
+                replace(good, length=-1.0)):
+        res = MeasurementValidator().check(Observation(0.0, x, targets=(bad,)))
+        assert res.obs.targets == () and res.diagnostics[0].action == "ignore-tv"
+
+
+class _Beside:
+    """One TV driving beside the EV at its speed, at a fixed lateral offset, of its own
+    width (the traffic interface the World takes)."""
+
+    n = 1
+
+    def __init__(self, ey: float, width: float, road: RoadParams) -> None:
+        self.ey, self.width = np.array([ey]), np.array([width])
+        self.length = np.array([VP.length])
+        self.lane = np.array([lane_of(road, ey)])
+        self.reset()
+
+    def reset(self) -> None:
+        self.s, self.v = np.array([2.0]), np.array([10.6])
+
+    def step(self, dt, ev_s, ev_ey, ev_v) -> None:
+        self.s = self.s + dt * self.v
+
+
+@pytest.mark.parametrize("width, closed", [(VP.width, False), (4.0, True)])
+def test_a_tvs_own_width_reaches_the_bounds_in_closed_loop(width, closed):
+    from steerguard.experiment.run import build_controller
+    from steerguard.sim.loop import simulate
+
+    sc = read_scenario(library_path("paper"))
+    road = replace(sc.road, lanes_left=2)
+    sc = replace(sc, road=road, targets=(), duration=1.0,
+                 driver=replace(sc.driver, maneuver="keep-lane"))
+    # In lane 2's centre: a car stays in lane 2, a 4 m wide load reaches into lane 1.
+    log = simulate(sc, build_controller(sc, "rti"), traffic=lambda s, s0: _Beside(6.8, width,
+                                                                                 road))
+    want = NARROW if closed else WIDE
+    np.testing.assert_allclose(log.plan_ey_max[:, 1:], want, atol=1e-9)
+    assert log.record.tv_width == (() if not closed else (4.0,))

@@ -55,7 +55,7 @@ from ..params import MPCParams, RoadParams, SafetyParams, VehicleParams
 from ..record.log import RunLog
 from ..road import body_span, lane_of
 
-__all__ = ["lateral_iso", "lane_measures", "torque_measures", "ENTRY_DEPTH_M",
+__all__ = ["lateral_iso", "lane_measures", "torque_measures", "tv_size", "ENTRY_DEPTH_M",
            "AY_LIMIT", "JERK_LIMIT", "ISO_FS_HZ"]
 
 ENTRY_DEPTH_M = 0.1
@@ -112,6 +112,22 @@ def lateral_iso(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: np.ndarray) ->
             "ay_exceeded": a_max > AY_LIMIT, "jerk_exceeded": j_max > JERK_LIMIT}
 
 
+def tv_size(log: RunLog, i: int) -> tuple[float, float]:
+    """Length and width [m] of TV ``i`` of ``log`` (the EV's where the log has none).
+
+    Parameters
+    ----------
+    log : RunLog
+        A run's log.
+    i : int
+        The TV's index [-].
+    """
+    rec, vp = log.record, log.record.scenario.vehicle
+    L = rec.tv_length[i] if i < len(rec.tv_length) else vp.length
+    W = rec.tv_width[i] if i < len(rec.tv_width) else vp.width
+    return float(L), float(W)
+
+
 def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
                   safety: SafetyParams, act: np.ndarray) -> dict:
     """Lane sharing, TTC, headway, box entry and the situation at the intervention's start
@@ -156,11 +172,12 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
     for i in range(log.n_tv):
         st, vt = log.tv_s[:, i], log.tv_v[:, i]
         # The lanes its body touches at each step, at the EV's s; its side: where it starts.
-        lo, hi = body_span(road, vp.width, log.tv_ey[:, i], st, s)
+        L_t, W_t = tv_size(log, i)
+        lo, hi = body_span(road, W_t, log.tv_ey[:, i], st, s)
         lane = lane_of(road, float(log.tv_ey[0, i]), float(st[0]))
         overlap = np.minimum(top, hi) - np.maximum(bot, lo)
         sharing = overlap > ENTRY_DEPTH_M
-        d_rear, d_front = box_extent(vt, vx, safety)  # (9a), (9b)
+        d_rear, d_front = box_extent(vt, vx, safety, 0.5 * (L_t - vp.length))  # (9a), (9b)
         rear, front = st - d_rear, st + d_front
         in_box = (s >= rear) & (s <= front)
         entry |= bool(np.any(in_box & sharing))
@@ -178,7 +195,7 @@ def lane_measures(log: RunLog, vp: VehicleParams, road: RoadParams,
                                         np.where(rel < -1e-9, (s - front) / -rel, np.inf),
                                         0.0))
             time_margin = min(time_margin, float(np.min(ttb[sharing])))
-        gap = np.abs(st - s) - vp.length
+        gap = np.abs(st - s) - 0.5 * (vp.length + L_t)
         ev_behind = s < st
         v_f = np.where(ev_behind, v_ev, vt)
         v_l = np.where(ev_behind, vt, v_ev)

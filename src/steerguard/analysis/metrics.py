@@ -21,7 +21,7 @@ from ..control.identification import equivalent_from_plant
 from ..params import MonitorParams
 from ..record.log import RunLog, write_atomic
 from ..road import body_span, lane_centre, lane_of
-from .measures import lane_measures, lateral_iso, torque_measures
+from .measures import lane_measures, lateral_iso, torque_measures, tv_size
 
 __all__ = ["summarize", "write_summary", "rectangle_distance", "SUMMARY_KEYS",
            "INTERVENTION_NM", "limit_violations", "safety_counts"]
@@ -150,13 +150,15 @@ def summarize(log: RunLog) -> dict:
         hw = 0.5 * vp.width
         dists = []
         for i in range(log.n_tv):
-            tv = _corners(log.tv_s[:, i], log.tv_ey[:, i], zero, vp.length, vp.width)
+            L_t, W_t = tv_size(log, i)
+            tv = _corners(log.tv_s[:, i], log.tv_ey[:, i], zero, L_t, W_t)
             dists.append(rectangle_distance(ev, tv))
             # The lanes its body touches at each step (its own lane, or two while it
             # changes lanes), at the EV's s.
-            lo, hi = body_span(road, vp.width, log.tv_ey[:, i], log.tv_s[:, i], s)
+            lo, hi = body_span(road, W_t, log.tv_ey[:, i], log.tv_s[:, i], s)
             in_lane = (ey + hw > lo) & (ey - hw < hi)
-            d_rear, d_front = box_extent(log.tv_v[:, i], vx, safety)  # (9a), (9b)
+            d_rear, d_front = box_extent(log.tv_v[:, i], vx, safety,  # (9a), (9b)
+                                         0.5 * (L_t - vp.length))
             in_box |= in_lane & (s >= log.tv_s[:, i] - d_rear) & (s <= log.tv_s[:, i] + d_front)
         dmin = np.min(dists, axis=0)
         collision = bool(np.any(dmin <= 0.0))

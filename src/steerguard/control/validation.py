@@ -25,6 +25,7 @@ driver torque ``tau_d`` NaN/inf/out of range       nonfinite / ...  fade-out
 ``tau_applied`` inf or out of range (NaN is fine)  nonfinite / ...  ignore-field
 ``targets`` not iterable                           bad-type         ignore-tv
 TV with a bad field, out of range, or stale        see below        ignore-tv (+coast)
+TV ``ey`` non-finite, ``length``/``width`` <= 0    nonfinite / ...  ignore-tv (+coast)
 TV seen before, missing or bad now, still fresh    tv-missing       coast-tv
 TV missing for longer than ``tv_max_age``          tv-lost          ignore-tv
 any unexpected error inside the validator          internal-error   fade-out
@@ -141,6 +142,15 @@ def _range_code(x: float, lo: float, hi: float) -> str | None:
     if not lo <= x <= hi:
         return "out-of-range"
     return None
+
+
+def _tv_body(tv) -> dict:
+    """A TV's optional lateral offset [m], length [m] and width [m], as floats or None."""
+    out = {}
+    for name in ("ey", "length", "width"):
+        raw = getattr(tv, name, None)
+        out[name] = None if raw is None else float(raw)
+    return out
 
 
 class MeasurementValidator:
@@ -304,7 +314,7 @@ class MeasurementValidator:
                                         "ignore-tv"))
                 continue
             clean = TargetObservation(int(tid), float(tv.s), float(tv.v), int(tv.lane),
-                                      float(tv.age))
+                                      float(tv.age), **_tv_body(tv))
             kept[clean.id] = clean
             self._tracks[clean.id] = (t, clean)
         for tid, (t_seen, last) in list(self._tracks.items()):
@@ -338,6 +348,15 @@ class MeasurementValidator:
                 return code, name, getattr(tv, name, None)
         if age > p.tv_max_age:
             return "tv-stale", "age", age
+        for name, lo in (("ey", -math.inf), ("length", 0.0), ("width", 0.0)):
+            raw = getattr(tv, name, None)  # optional: None is the lane centre / EV's size
+            if raw is not None:
+                x = _float(raw)
+                code = _range_code(x, -math.inf, math.inf)
+                if code is None and not x > lo:  # a size must be positive
+                    code = "out-of-range"
+                if code is not None:
+                    return code, name, raw
         if s_ev is not None and abs(s - s_ev) > p.tv_range:
             return "out-of-range", "s", s
         return None, "", None

@@ -78,6 +78,10 @@ class RunRecord:
     """Who drove the TVs ("ours", "sumo")."""
     can: dict | None = None
     """The CAN bus counters of a run through a bus; None otherwise."""
+    tv_length: tuple[float, ...] = ()
+    """Each TV's length [m] (empty: the EV's, ``VehicleParams.length``)."""
+    tv_width: tuple[float, ...] = ()
+    """Each TV's width [m] (empty: the EV's, ``VehicleParams.width``)."""
 
     @property
     def realtime_factor(self) -> float | None:
@@ -109,6 +113,8 @@ class RunRecord:
         }
         if self.can is not None:
             out["can"] = self.can
+        if self.tv_length or self.tv_width:
+            out["tv_length"], out["tv_width"] = list(self.tv_length), list(self.tv_width)
         return out
 
     @classmethod
@@ -138,7 +144,9 @@ class RunRecord:
                    int(meta.get("sensors", {}).get("dropped", 0)),
                    tuple(meta.get("tv_lanes", ())), int(meta.get("final_lane", 0)),
                    float(meta.get("wall_s", 0.0)), str(meta.get("traffic", "ours")),
-                   meta.get("can"))
+                   meta.get("can"),
+                   tuple(float(v) for v in meta.get("tv_length", ())),
+                   tuple(float(v) for v in meta.get("tv_width", ())))
 
 
 def _legacy_scenario(meta: dict) -> dict:

@@ -57,6 +57,14 @@ def _gc_paused():
             gc.enable()
 
 
+def _sizes(traffic, name: str, default: float) -> tuple[float, ...]:
+    """Each TV's ``length`` or ``width`` [m]; empty when all are the EV's ``default``."""
+    a = getattr(traffic, name, None)
+    if a is None or all(float(v) == default for v in a):
+        return ()
+    return tuple(float(v) for v in a)
+
+
 class _Trace:
     """The arrays of a run, filled step by step."""
 
@@ -209,7 +217,8 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         driver=world.driver.report(), monitor=asdict(world.eps.monitor.counters),
         sensors_dropped=world.sensors.dropped,
         tv_lanes=tuple(int(v) for v in world.traffic.lane), final_lane=world.final_lane(),
-        wall_s=wall)
+        wall_s=wall, tv_length=_sizes(world.traffic, "length", sc.vehicle.length),
+        tv_width=_sizes(world.traffic, "width", sc.vehicle.width))
     return RunLog(
         t=trace.t, x=trace.x, tau_c=trace.tau_c, tau_cmd=trace.tau_cmd, tau_d=trace.tau_d,
         override=trace.override, solve_validation=trace.validation,
