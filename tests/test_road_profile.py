@@ -47,11 +47,11 @@ def constant_profile(road: RoadParams, s=(-200.0, 2000.0)) -> RoadParams:
 
 
 def curvy_profile() -> RoadProfile:
-    """Straight -> a left curve of 100 m radius -> straight; three lanes; the starting lane
+    """Straight -> a left curve of 250 m radius -> straight; three lanes; the starting lane
     narrows from 3.5 to 3.1 m and the left lane from 3.5 to 3.3 m between s = 60 and
     100 m."""
     s = np.arange(-100.0, 405.0, 5.0)
-    k = np.interp(s, [0, 30, 50, 90, 110, 400], [0, 0, 0.01, 0.01, 0, 0])
+    k = np.interp(s, [0, 30, 50, 90, 110, 400], [0, 0, 0.004, 0.004, 0, 0])
     w0 = np.interp(s, [0, 60, 100, 400], [3.5, 3.5, 3.1, 3.1])
     w1 = np.interp(s, [0, 60, 100, 400], [3.5, 3.5, 3.3, 3.3])
     rows = [-0.5 * w0 - 3.5, -0.5 * w0, 0.5 * w0, 0.5 * w0 + w1]
