@@ -121,9 +121,8 @@ def test_road_refuses_a_profile_of_the_wrong_shape_or_too_curved():
         RoadParams(lanes_left=1, profile=prof)
     with pytest.raises(ValueError, match="curvature"):
         RoadParams(lanes_left=0, curvature=0.01, profile=prof)
-    bent = replace(prof, kappa=(0.0, 0.4))
-    with pytest.raises(ValueError, match=r"\(1f\)"):
-        RoadParams(lanes_left=0, profile=bent)
+    with pytest.raises(ValueError, match=r"RoadProfile.kappa.*\(1f\)"):
+        replace(prof, kappa=(0.0, 0.4))
 
 
 # ------------------------------------------------------------------ bounds (9), (10)

@@ -315,6 +315,10 @@ class RoadProfile:
                all(hi >= lo for r_lo, r_hi in zip(b, b[1:], strict=False)
                    for lo, hi in zip(r_lo, r_hi, strict=True)),
                "rows ordered right to left (every lane width >= 0 m)")
+        # (1f) is singular at e_y = 1/kappa: every boundary well inside the local radius.
+        worst = max(abs(k[i]) * max(abs(r[i]) for r in b) for i in range(n))
+        _check(self, "kappa", worst < 0.5,
+               f"|kappa| * |boundary offset| < 0.5 at every s, (1f) (it reaches {worst:.3g})")
         # Arrays for the lookups (not fields: equality and hashing use the tuples).
         object.__setattr__(self, "_arrays", (np.array(s), np.array(k), np.array(b)))
 
@@ -384,11 +388,6 @@ class RoadParams:
         if len(pr.boundaries) != rows:
             bad(f"{rows} boundary rows (lanes_right + lanes_left + 2), got "
                 f"{len(pr.boundaries)}")
-        # (1f) singular at e_y = 1/kappa: every boundary well inside the local radius.
-        reach = np.max(np.abs(np.asarray(pr.boundaries)), axis=0)
-        worst = float(np.max(np.abs(np.asarray(pr.kappa)) * reach))
-        if worst >= 0.5:
-            bad(f"|kappa| * |boundary offset| < 0.5 at every s, (1f) (it reaches {worst:.3g})")
 
 
 # ------------------------------------------------------ the simulated plant and the driver's arms

@@ -3,7 +3,8 @@ generalised to any number of TVs and to both neighbouring lanes (docs/equations.
 sections 5 and 9).
 
 The bounds are computed before a solve and stay fixed during it: the EV's s is predicted at
-constant speed, each TV by the IDM (docs/equations.md section 9).
+constant speed, each TV by the IDM, its lateral position held (docs/equations.md section
+9, also "The road along s" and "A TV at any lateral position").
 """
 
 from __future__ import annotations
@@ -177,7 +178,11 @@ def lateral_bounds(
     The EV may always use its home lane (the lane its CoG is in at the solve, which is the
     paper's ego lane until a lane change is done), and a neighbouring lane where that lane
     exists and no safety box of a TV in it covers the EV's predicted s. With home lane 0
-    and one lane to the left this is eq. (10) less ``safety.margin``.
+    and one lane to the left this is eq. (10) less ``safety.margin``. A TV's box closes
+    every lane its body overlaps (its own lateral offset and width, held over the horizon;
+    by default its lane's centre and the EV's width), and grows by half of how much longer
+    it is than the EV. On a road profile the edges are those at the EV's predicted s, and a
+    neighbouring lane narrower there than the car with its margins is not usable.
 
     Parameters
     ----------
@@ -194,9 +199,10 @@ def lateral_bounds(
     Ts : float
         Prediction step [s].
     road : RoadParams
-        Lane width [m] and the lanes that exist.
+        The lanes that exist, their width [m] or, with a profile, their edges [m] and
+        the curvature [1/m] along s.
     vehicle : VehicleParams
-        EV width [m] and car length [m].
+        EV width [m] and car length [m] (every TV's without its own size).
     safety : SafetyParams
         Safety box (9), margin [m], and whether TVs yield to the EV in the prediction.
     idm : IDMParams
@@ -205,7 +211,8 @@ def lateral_bounds(
     Returns
     -------
     Bounds
-        e_y bounds [m] at indices 0..N and the predictions they come from.
+        e_y bounds [m] at indices 0..N, the road's curvature [1/m] at the predicted s, and
+        the predictions they come from.
     """
     w, wc, mg = road.lane_width, vehicle.width, safety.margin
     home = lane_of(road, ey0, s0)
