@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -365,3 +366,15 @@ def test_random_observations_never_raise_and_clean_ones_are_valid(seq):
         assert len({g.id for g in c.targets}) == len(c.targets)
         assert (res.action == "ok") == (res.diagnostics == ())
         assert res.action in ("ok", "ignore-field", "coast-tv", "ignore-tv", "hold")
+
+
+def test_a_tvs_lateral_position_and_size_pass_and_bad_ones_drop_the_tv():
+    good = TargetObservation(1, 60.0, 20.0, 1, ey=2.9, length=14.6, width=2.5)
+    res = MeasurementValidator().check(obs(targets=(good,)))
+    assert res.obs.targets == (good,) and res.diagnostics == ()
+    for field, value, code in (("ey", NAN, "nonfinite"), ("width", 0.0, "out-of-range"),
+                               ("length", -1.0, "out-of-range"), ("length", INF, "nonfinite")):
+        bad = dataclasses.replace(good, **{field: value})
+        res = MeasurementValidator().check(obs(targets=(bad,)))
+        assert res.obs.targets == ()
+        assert (code, f"targets[1].{field}", "ignore-tv") in codes(res)
