@@ -36,15 +36,18 @@ from .fallback import MoveGuard, SolveResult, WarmPlan, attempt_solve, shift_pla
 from .identification import SteeringEstimate
 from .ocp import CondensedOCP, build_ocp
 from .rti import CondensedRTI, quiet_stdout
+from .stage import StageRTI
 
 __all__ = ["TorqueMPC", "SOLVERS", "PREDICTIONS"]
 
-SOLVERS = ("rti", "exact", "rti-daqp", "rti-qrqp", "gn", "sqp")
+SOLVERS = ("rti", "exact", "rti-daqp", "rti-qrqp", "gn", "sqp", "rti-hpipm", "gn-hpipm")
 """Names of the solvers :class:`TorqueMPC` can be built with: ``"rti"`` (qpOASES),
 ``"rti-daqp"`` and ``"rti-qrqp"`` (the same RTI on DAQP or qrqp, see :data:`.rti.QP_PLUGINS`),
 ``"exact"`` (IPOPT), ``"gn"`` (Gauss-Newton SQP on qpOASES, ``GN_STEPS`` steps in one
 CasADi call, checked for convergence) and ``"sqp"`` (CasADi's SQP method on qpOASES), the
-last three to convergence."""
+last three to convergence; ``"rti-hpipm"`` and ``"gn-hpipm"``: the RTI and the converged
+Gauss-Newton SQP on the stage-structured (multiple-shooting) QP, solved by HPIPM
+(:mod:`.stage`)."""
 
 GN_STEPS = 4
 """Gauss-Newton steps per solve of the ``"gn"`` solver [-]."""
@@ -206,8 +209,9 @@ class TorqueMPC(Controller):
     solver : str, optional
         ``"rti"`` (real-time iteration, qpOASES), ``"rti-daqp"``, ``"rti-qrqp"`` (the same
         on DAQP, qrqp), ``"exact"`` (IPOPT to convergence), ``"gn"`` (Gauss-Newton SQP to
-        convergence, one CasADi call) or ``"sqp"`` (SQP on qpOASES to convergence); see
-        :data:`SOLVERS`.
+        convergence, one CasADi call), ``"sqp"`` (SQP on qpOASES to convergence),
+        ``"rti-hpipm"`` or ``"gn-hpipm"`` (RTI or converged Gauss-Newton on the
+        stage-structured QP, HPIPM); see :data:`SOLVERS`.
     sqp_steps : int, optional
         Gauss-Newton steps per solve for the ``"rti*"`` solvers [-].
     fail_hook : callable, optional
@@ -252,6 +256,11 @@ class TorqueMPC(Controller):
             self._solver = _rti_solver(self.ocp, sqp_steps, _RTI_PLUGINS[solver])
         elif solver == "gn":
             self._solver = _rti_solver(self.ocp, max(sqp_steps, GN_STEPS), step_tol=GN_STEP_TOL)
+        elif solver == "rti-hpipm":
+            self._solver = StageRTI(self.ocp, sqp_steps=sqp_steps)
+        elif solver == "gn-hpipm":
+            self._solver = StageRTI(self.ocp, "gn_hpipm", max(sqp_steps, GN_STEPS),
+                                    step_tol=GN_STEP_TOL)
         else:
             self._solver = _ExactSolver(self.ocp, method="sqp" if solver == "sqp" else "ipopt")
         self._moves = MoveGuard(mpc)

@@ -66,6 +66,11 @@ class CondensedOCP:
     steering: SteeringParams
     """The model (7) the problem was built with; its J_eq, b_eq, k_eq are the defaults of
     :meth:`pack`."""
+    stage: ca.Function | None = None
+    """``stage(zeta (8), u (1), kappa (1), eq (3)) -> zeta_next (8)``: one Euler step (13b)
+    under the column torque ``u`` [Nm] (corrective plus driver), curvature ``kappa`` [1/m]
+    and ``eq = [J_eq, b_eq, k_eq]`` of (7); the stage dynamics of the multiple-shooting
+    solvers (:mod:`steerguard.control.stage`)."""
 
     @property
     def n_p(self) -> int:
@@ -164,6 +169,9 @@ def build_ocp(
     lbw = np.append(np.full(N, mpc.tau_min), 0.0)  # (13c), eps >= 0 (13f)
     ubw = np.append(np.full(N, mpc.tau_max), inf)  # (13c)
 
+    zk, uk, kk = ca.SX.sym("zeta", NX), ca.SX.sym("u"), ca.SX.sym("kappa")
+    stage = ca.Function("stage", [zk, uk, kk, eq], [euler_step(zk, uk, kk, Ts, vehicle, sp_sym)],
+                        ["zeta", "u", "kappa", "eq"], ["zeta_next"])  # (13b), one step
     rollout = ca.Function("rollout", [zeta0, U, kappa, model], [Xs],
                           ["zeta0", "U", "kappa", "model"], ["X"])
     ey_of_u = ca.Function("ey_of_u", [U, zeta0, kappa, model], [ey],
@@ -183,4 +191,5 @@ def build_ocp(
         rollout=rollout,
         ey_of_u=ey_of_u,
         steering=steering,
+        stage=stage,
     )
