@@ -41,6 +41,8 @@ _KINDS: dict[str, str | Callable[..., Any]] = {
     "exact": "steerguard.control.factories:exact",
     "none": "steerguard.control.factories:none",
     "angle-mpc": "steerguard.control.factories:angle_mpc",
+    "rti-hpipm": "steerguard.control.factories:rti_hpipm",
+    "gn-hpipm": "steerguard.control.factories:gn_hpipm",
 }
 
 PRESETS: dict[str, ControllerVariant] = {

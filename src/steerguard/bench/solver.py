@@ -2,7 +2,8 @@
 the same OCP (13).
 
 Methods: every solver of :class:`TorqueMPC` (``rti``, ``rti2`` = rti with two Gauss-Newton
-steps, ``rti-daqp``, ``rti-qrqp``, ``gn``, ``sqp``, ``exact``), ``do-mpc``, and the generated C
+steps, ``rti-daqp``, ``rti-qrqp``, ``gn``, ``sqp``, ``exact``, and the stage-structured
+``rti-hpipm``, ``gn-hpipm``), ``do-mpc``, and the generated C
 step called through ``ctypes`` (``c-daqp``, ``c-qrqp``; built with the system C compiler
 into a temporary folder). Besides, the C example program times the generated step on the
 same states by itself (``clock_gettime``, no Python), reported with its ratio to the
@@ -196,7 +197,8 @@ def _cpu_timed(obj, attr: str, sink: list[float]) -> None:
     setattr(obj, attr, timed)
 
 
-DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "gn", "sqp", "exact", "do-mpc", "c-daqp")
+DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "rti-hpipm", "gn", "gn-hpipm", "sqp", "exact",
+                   "do-mpc", "c-daqp")
 """Methods of the default run (``rti-qrqp`` and ``c-qrqp`` on request: milliseconds)."""
 METHODS = (*DEFAULT_METHODS, "rti-qrqp", "c-qrqp")
 
@@ -312,10 +314,10 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
 
     print(f"OCP (13), N = {horizon}, {len(observations)} states of the paper case x {reps} "
           f"= {len(observations) * reps} timed solves per method")
-    print(f"{'method':8s} {'median ms':>10s} {'p95 ms':>8s} {'p99 ms':>8s} "
+    print(f"{'method':9s} {'median ms':>10s} {'p95 ms':>8s} {'p99 ms':>8s} "
           f"{'|du0| vs exact [Nm]':>20s} {'CPU median ms':>14s} {'CPU p99 ms':>11s}")
     for name, s in result["methods"].items():
-        print(f"{name:8s} {s['median_ms']:10.3f} {s['p95_ms']:8.3f} {s['p99_ms']:8.3f} "
+        print(f"{name:9s} {s['median_ms']:10.3f} {s['p95_ms']:8.3f} {s['p99_ms']:8.3f} "
               f"{s['max_abs_torque_diff_nm']:20.2e} {s.get('cpu_median_ms', math.nan):14.3f} "
               f"{s.get('cpu_p99_ms', math.nan):11.3f}")
     ce = result["c_example"]

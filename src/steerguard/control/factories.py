@@ -8,7 +8,7 @@ from .angle_mpc import AngleMPC
 from .base import NullController
 from .mpc import TorqueMPC
 
-__all__ = ["torque_mpc", "rti", "exact", "none", "angle_mpc"]
+__all__ = ["torque_mpc", "rti", "exact", "none", "angle_mpc", "rti_hpipm", "gn_hpipm"]
 
 
 def torque_mpc(solver: str, steering: SteeringParams = SteeringParams(),
@@ -65,6 +65,29 @@ def exact(**params) -> TorqueMPC:
         Keyword arguments of :func:`torque_mpc`.
     """
     return torque_mpc("exact", **params)
+
+
+def rti_hpipm(**params) -> TorqueMPC:
+    """:class:`TorqueMPC` with the real-time iteration on the stage-structured QP (HPIPM).
+
+    Parameters
+    ----------
+    **params
+        Keyword arguments of :func:`torque_mpc`.
+    """
+    return torque_mpc("rti-hpipm", **params)
+
+
+def gn_hpipm(**params) -> TorqueMPC:
+    """:class:`TorqueMPC` solved to convergence by Gauss-Newton SQP on the stage-structured
+    QP (HPIPM).
+
+    Parameters
+    ----------
+    **params
+        Keyword arguments of :func:`torque_mpc`.
+    """
+    return torque_mpc("gn-hpipm", **params)
 
 
 def none(mpc: MPCParams = MPCParams(), **_ignored) -> NullController:

@@ -31,6 +31,10 @@ solve, ``reset``, ``solve``, ``function``), so :class:`~.mpc.TorqueMPC` uses eit
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import casadi as ca
 import numpy as np
 
@@ -39,7 +43,7 @@ from .fallback import SolveResult
 from .ocp import CondensedOCP
 from .rti import quiet_stdout
 
-__all__ = ["StageRTI", "HPIPM_OPTIONS", "HPIPM_INF", "NS"]
+__all__ = ["StageRTI", "HPIPM_OPTIONS", "HPIPM_INF", "NS", "default_block"]
 
 NS = NX + 2
 """States per stage of the multiple-shooting QP: zeta (8), the previous torque, the slack."""
@@ -56,6 +60,48 @@ HPIPM_INF = 1e4
 interface bounds every variable, and with the default 1e8 the interior point stopped at its
 iteration limit (measured; 1e5 worked, 1e6 did not). The QP is written in steps from the
 linearisation point, so a bound of 1e4 on a step never binds."""
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Silence C-level stdout and stderr: when HPIPM fails inside a Function, CasADi prints
+    the QP's data (a screenful) to stderr before it raises; the failure is reported as a
+    fallback instead."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        with quiet_stdout():
+            yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), fd)
+            try:
+                with quiet_stdout():
+                    yield
+            finally:
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
+def default_block(N: int) -> int:
+    """Steps per shooting interval of :class:`StageRTI` for horizon ``N`` [-]:
+    ``max(2, N // 10)``, at most N.
+
+    Measured on the paper case's states (HPIPM, rti): at N = 50, intervals of 1, 2, 5, 10,
+    25, 50 steps took 2.7, 1.7, 1.1, 1.1, 1.8, 3.1 ms (median); at N = 10, 1 and 2 steps
+    0.54 and 0.34 ms. The per-stage overhead of the HPIPM interface favours fewer stages,
+    the dense blocks more of them.
+
+    Parameters
+    ----------
+    N : int
+        Horizon [steps].
+    """
+    return min(N, max(2, N // 10))
 
 
 class StageRTI:
@@ -76,10 +122,16 @@ class StageRTI:
         by more than this [Nm] (converged Gauss-Newton); None: a plain RTI.
     hpipm : dict, optional
         HPIPM options (default :data:`HPIPM_OPTIONS`).
+    block : int, optional
+        Prediction steps per shooting interval [-], 1..N: 1 is plain multiple shooting (a
+        stage per step); ``b > 1`` keeps the states every ``b`` steps only, the torques of
+        an interval in one stage (partial condensing: fewer, larger stages). Default
+        :func:`default_block`.
     """
 
     def __init__(self, ocp: CondensedOCP, name: str = "rti_hpipm", sqp_steps: int = 1,
-                 step_tol: float | None = None, hpipm: dict | None = None) -> None:
+                 step_tol: float | None = None, hpipm: dict | None = None,
+                 block: int | None = None) -> None:
         if sqp_steps < 1:
             raise ValueError(f"sqp_steps = {sqp_steps!r}: expected an integer >= 1")
         if ocp.stage is None:
@@ -90,18 +142,20 @@ class StageRTI:
         self.n_state = NX
         self.qp_plugin = "hpipm"
         self._hpipm = dict(HPIPM_OPTIONS if hpipm is None else hpipm)
+        block = default_block(ocp.N) if block is None else block
+        if not 1 <= block <= ocp.N:
+            raise ValueError(f"block = {block!r}: expected an integer in 1..N = {ocp.N}")
+        self.block = int(block)
         self._build()
 
     # -- the QP data, in SX ---------------------------------------------------------------
 
-    def _qp_data(self) -> tuple[ca.Function, ca.Sparsity, ca.DM, np.ndarray, list[int]]:
+    def _qp_data(self) -> tuple[ca.Function, ca.DM, list[int], list[int]]:
         """``data(U, eps, p) -> (A, lba, uba, lbx, ubx, g, zbar)`` of the QP in the step from
-        ``zbar``, the rollout of ``U`` with the slack ``eps`` (SX), the QP's (constant)
-        Hessian and ``ng`` per stage."""
-        ocp, mpc, N = self.ocp, self.ocp.mpc, self.ocp.N
+        ``zbar``, the rollout of ``U`` with the slack ``eps`` (SX); the QP's (constant)
+        Hessian, and ``nu`` and ``ng`` per stage."""
+        ocp, mpc, N, nb = self.ocp, self.ocp.mpc, self.ocp.N, self.block
         Ts = ocp.Ts
-        U = ca.SX.sym("U", N)
-        eps_bar = ca.SX.sym("eps")
         p = ca.SX.sym("p", ocp.n_p)
         zeta0, u_prev = p[:NX], p[NX]
         kappa = p[NX + 1:NX + 1 + N]
@@ -110,101 +164,112 @@ class StageRTI:
         model = p[ocp.model_slice]
         eq, wd = model[:3], model[3:]
 
-        # Linearise F along the rollout of U: F(z, u) ~ F(zb, ub) + Az (z - zb) + Bz (u - ub).
-        zs, zb, us = ca.SX.sym("z", NX), ca.SX.sym("u"), ca.SX.sym("k")
-        eqs = ca.SX.sym("eq", 3)
-        f = ocp.stage(zs, zb, us, eqs)
-        jac = ca.Function("stage_jac", [zs, zb, us, eqs],
-                          [f, ca.jacobian(f, zs), ca.jacobian(f, zb)])
-
-        nv = NS * (N + 1) + N
+        # Stage k = 0..K-1 holds the torques of steps k nb .. k nb + nu_k - 1.
+        steps = [list(range(j, min(j + nb, N))) for j in range(0, N, nb)]
+        K = len(steps)
+        nus = [len(st) for st in steps] + [0]
+        offs = np.concatenate([[0], np.cumsum([NS + n for n in nus])]).astype(int)
+        nv = int(offs[-1])
         z = ca.SX.sym("z", nv)
 
         def xk(k):
-            return z[(NS + 1) * k:(NS + 1) * k + NS]
+            return z[int(offs[k]):int(offs[k]) + NS]
 
         def uk(k):
-            return z[(NS + 1) * k + NS]
+            return z[int(offs[k]) + NS:int(offs[k + 1])]
 
+        # The constraints g(z) in stage order, nonlinear (an interval's rollout), and the
+        # cost (13a), quadratic in z.
         rows, lb, ub, ngs = [], [], [], []
-        zbar = zeta0
+        cost = mpc.M * z[_EPS] + 0.5e-6 * z[_EPS] ** 2  # the slack's curvature, as condensed
         zero = ca.DM.zeros(1)
-        for k in range(N + 1):
+        for k in range(K + 1):
             x = xk(k)
-            if k < N:
-                fb, Az, Bz = jac(zbar, U[k] + wd[k], kappa[k], eq)
-                c = fb - ca.mtimes(Az, zbar) - Bz * U[k]
-                nxt = xk(k + 1)
-                # Gap rows: A_k x_k + B_k u_k - x_{k+1} = -c_k (13b), v_{k+1} = u_k, eps.
-                rows += [ca.mtimes(Az, x[:NX]) + Bz * uk(k) - nxt[:NX],
-                         uk(k) - nxt[_V], x[_EPS] - nxt[_EPS]]
-                lb += [-c, zero, zero]
-                ub += [-c, zero, zero]
-                zbar = fb
             g_k, lg, ug = [], [], []
-            if k < N:  # (13d)
-                g_k.append(uk(k) - x[_V])
-                lg.append(mpc.dtau_min * Ts)
-                ug.append(mpc.dtau_max * Ts)
-            if k > 0:  # (13e), index k
-                g_k += [x[X.EY] + x[_EPS], x[_EPS] - x[X.EY]]
-                lg += [ey_min[k - 1], -ey_max[k - 1]]
+            if k < K:
+                u = uk(k)
+                zeta, prev = x[:NX], x[_V]
+                ey_rows = []  # (13e) of the indices inside the interval, from its rollout
+                for i, j in enumerate(steps[k]):
+                    if i > 0:
+                        ey_rows.append(zeta[X.EY])
+                    du = u[i] - prev
+                    g_k.append(du)  # (13d)
+                    lg.append(mpc.dtau_min * Ts)
+                    ug.append(mpc.dtau_max * Ts)
+                    cost += mpc.Q * u[i] ** 2 + mpc.R * du ** 2  # (13a)
+                    zeta = ocp.stage(zeta, u[i] + wd[j], kappa[j], eq)  # (13b)
+                    prev = u[i]
+                nxt = xk(k + 1)
+                # Gap rows: x_{k+1} = F_k(x_k, u_k), the last torque, the slack.
+                gap = [zeta - nxt[:NX], prev - nxt[_V], x[_EPS] - nxt[_EPS]]
+                first = steps[k][0]  # index of x_k: its own (13e) rows come first
+                idx = ([first] if k > 0 else []) + steps[k][1:]
+                eys = ([x[X.EY]] if k > 0 else []) + ey_rows
+            else:
+                gap = []
+                idx, eys = [N], [x[X.EY]]
+            for i, ey in zip(idx, eys, strict=True):  # (13e), index i
+                g_k += [ey + x[_EPS], x[_EPS] - ey]
+                lg += [ey_min[i - 1], -ey_max[i - 1]]
                 ug += [np.inf, np.inf]
+            if gap:
+                rows += gap
+                lb += [ca.DM.zeros(NX), zero, zero]
+                ub += [ca.DM.zeros(NX), zero, zero]
             rows += g_k
             lb += lg
             ub += ug
             ngs.append(len(g_k))
         g = ca.vertcat(*rows)
-        A = ca.jacobian(g, z)
+        lin = ca.Function("stage_lin", [z, p], [g, ca.jacobian(g, z)])
+        H, grad = ca.hessian(cost, z)
+        H = ca.evalf(H)
+        gvec = ca.evalf(ca.substitute(grad, z, ca.DM.zeros(nv)))
 
         inf = np.inf
         lbx = ca.SX(np.full(nv, -inf))
         ubx = ca.SX(np.full(nv, inf))
-        for k in range(N):  # (13c)
-            lbx[(NS + 1) * k + NS], ubx[(NS + 1) * k + NS] = mpc.tau_min, mpc.tau_max
+        for k in range(K):  # (13c)
+            lbx[int(offs[k]) + NS:int(offs[k + 1])] = mpc.tau_min
+            ubx[int(offs[k]) + NS:int(offs[k + 1])] = mpc.tau_max
         lbx[:NX], ubx[:NX] = zeta0, zeta0  # (13f): the measured state
         lbx[_V], ubx[_V] = u_prev, u_prev
         lbx[_EPS] = 0.0  # eps >= 0 (13f)
 
-        # Hessian of (13a) (times 2, CasADi's 1/2 x'Hx) and its linear part M eps_0.
-        H = np.zeros((nv, nv))
-        gvec = np.zeros(nv)
-        for k in range(N):
-            o = (NS + 1) * k
-            iu, iv = o + NS, o + _V
-            H[iu, iu] += 2.0 * (mpc.Q + mpc.R)
-            H[iv, iv] += 2.0 * mpc.R
-            H[iu, iv] = H[iv, iu] = -2.0 * mpc.R
-        H[_EPS, _EPS] = 1e-6  # as the condensed QP: a little curvature in the slack
-        gvec[_EPS] = mpc.M
-
         # The QP in the step dz from the linearisation point zbar (the rollout of U, the
         # torques shifted into v, the slack): its bounds stay of the size of a step, whatever
         # the size of the states (HPIPM bounds every state, infinities by +-inf).
-        zbar_parts = []
-        zk = zeta0
-        for k in range(N + 1):
-            zbar_parts += [zk, u_prev if k == 0 else U[k - 1], eps_bar]
-            if k < N:
-                zbar_parts.append(U[k])
-                zk = ocp.stage(zk, U[k] + wd[k], kappa[k], eq)
-        zbar = ca.vertcat(*zbar_parts)
-        g0 = ca.substitute(g, z, zbar)  # g is linear in z: g(zbar + dz) = g0 + A dz
+        U = ca.SX.sym("U", N)
+        eps_bar = ca.SX.sym("eps")
+        parts = []
+        zeta, prev = zeta0, u_prev
+        for k in range(K + 1):
+            parts += [zeta, prev, eps_bar]
+            if k < K:
+                parts.append(U[steps[k]])
+                for j in steps[k]:
+                    zeta = ocp.stage(zeta, U[j] + wd[j], kappa[j], eq)
+                prev = U[steps[k][-1]]
+        zbar = ca.vertcat(*parts)
+        g0, A = lin(zbar, p)
         data = ca.Function(
             "stage_qp_data", [U, eps_bar, p],
             [A, ca.vertcat(*lb) - g0, ca.vertcat(*ub) - g0, lbx - zbar, ubx - zbar,
-             gvec + ca.mtimes(ca.DM(H), zbar), zbar],
+             gvec + ca.mtimes(H, zbar), zbar],
             ["U", "eps", "p"], ["A", "lba", "uba", "lbx", "ubx", "g", "zbar"])
-        return data, ca.DM(H), ngs
+        self._iu = [int(offs[k]) + NS + i for k in range(K) for i in range(nus[k])]
+        return data, H, nus, ngs
 
     def _build(self) -> None:
         """Build the QP and the step function, and make the warm-up call."""
         ocp, N = self.ocp, self.N
         m = ocp.mpc.moves_per_solve
-        data, H, ngs = self._qp_data()
+        data, H, nus, ngs = self._qp_data()
         H = ca.sparsify(H)
-        nv = NS * (N + 1) + N
-        opts = {"N": N, "nx": [NS] * (N + 1), "nu": [1] * N + [0], "ng": ngs,
+        nv = data.sparsity_out(0).size2()
+        K = len(ngs) - 1
+        opts = {"N": K, "nx": [NS] * (K + 1), "nu": nus, "ng": ngs,
                 "error_on_fail": True, "inf": HPIPM_INF, "hpipm": self._hpipm}
         with quiet_stdout():
             qp = ca.conic(f"{self.name}_qp", "hpipm",
@@ -214,7 +279,7 @@ class StageRTI:
         p = ca.MX.sym("p", ocp.n_p)
         U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))  # the shift
         eps = w_prev[N]
-        iu = [(NS + 1) * k + NS for k in range(N)]
+        iu = self._iu
         zeros_v, zeros_a = ca.DM.zeros(nv), ca.DM.zeros(data.sparsity_out(0).size1())
         step = ca.MX(0.0)
         lam = []
@@ -255,8 +320,14 @@ class StageRTI:
         z = np.zeros(NX)
         z[X.VX] = 10.0
         self._in_p[:] = ocp.pack(z, 0.0, 0.0, np.full(N, -1.0), np.full(N, 1.0))
-        with quiet_stdout():
-            self._eval()  # warm-up: allocations now, not in the first solve
+        with _quiet():
+            try:
+                self._eval()  # warm-up: allocations now, not in the first solve
+            except RuntimeError:
+                # At this made-up state (all zero, bounds of +-1 m) HPIPM can stop at its
+                # iteration limit with a partially condensed QP (seen: N = 10, block 5);
+                # the memory is allocated all the same.
+                pass
 
     @property
     def function(self) -> ca.Function:
@@ -293,7 +364,8 @@ class StageRTI:
             return nan
         self._in_w[:] = w_prev
         self._in_p[:] = p
-        self._eval()
+        with _quiet():
+            self._eval()
         out = self._out.copy()  # the buffer is overwritten by the next call
         nw, n = self._nw, self._n_out
         if not np.all(np.isfinite(out[:n])):
