@@ -21,7 +21,7 @@ def reference():
 # Converged solvers agree with IPOPT to its tolerance; an RTI (one Gauss-Newton step) to
 # the linearisation error, which the issue bounds at 1e-3 Nm.
 TOLERANCE = {"rti": 1e-3, "rti-daqp": 1e-3, "rti-qrqp": 1e-3, "gn": 1e-6, "sqp": 1e-6,
-             "rti-hpipm": 1e-3, "gn-hpipm": 1e-6}
+             "rti-hpipm": 1e-3, "gn-hpipm": 1e-6, "fatrop": 1e-6}
 
 
 @pytest.mark.parametrize("solver", [s for s in SOLVERS if s != "exact"])
@@ -55,7 +55,7 @@ def test_daqp_refuses_non_finite_parameters():
     assert np.all(np.isfinite(cmd.moves))
 
 
-@pytest.mark.parametrize("solver", ["rti-hpipm", "gn-hpipm"])
+@pytest.mark.parametrize("solver", ["rti-hpipm", "gn-hpipm", "fatrop"])
 def test_stage_solvers_refuse_non_finite_parameters(solver):
     """A NaN in the state fails the stage-structured solve before HPIPM (fallback)."""
     observations, _ = paper_case_observations(TorqueMPC(solver="rti"), duration=1.0)
@@ -110,6 +110,19 @@ def test_partial_condensing_solves_the_same_qp(reference, block):
     assert np.max(np.abs(b - ref)) <= 1e-3
 
 
+def test_a_failed_fatrop_solve_falls_back():
+    """fatrop stopped at its iteration limit: a fallback, not an exception."""
+    from steerguard.control.stage import FATROP_OPTIONS, StageFatrop
+
+    observations, _ = paper_case_observations(TorqueMPC(solver="rti"), duration=8.0)
+    mpc = TorqueMPC(solver="fatrop")
+    good = [mpc.step(o) for o in observations[:20]]
+    assert {c.info.status for c in good} == {"ok"}
+    mpc._solver = StageFatrop(mpc.ocp, fatrop={**FATROP_OPTIONS, "max_iter": 1})
+    status = [mpc.step(o).info.status for o in observations[20:]]
+    assert status[0] == "fallback-shift" and status[-1] == "fallback-ramp"
+
+
 def test_stage_block_out_of_range_is_refused():
     from steerguard.control.stage import StageRTI
 
@@ -117,7 +130,7 @@ def test_stage_block_out_of_range_is_refused():
         StageRTI(TorqueMPC(solver="rti").ocp, block=0)
 
 
-@pytest.mark.parametrize("kind", ["rti-hpipm", "gn-hpipm"])
+@pytest.mark.parametrize("kind", ["rti-hpipm", "gn-hpipm", "fatrop"])
 def test_stage_solvers_run_the_paper_case(kind):
     """The paper case in closed loop (the simulator, the driver, the monitor) with each
     registered stage-structured kind: every solve succeeds and the torque follows the

@@ -43,6 +43,7 @@ _KINDS: dict[str, str | Callable[..., Any]] = {
     "angle-mpc": "steerguard.control.factories:angle_mpc",
     "rti-hpipm": "steerguard.control.factories:rti_hpipm",
     "gn-hpipm": "steerguard.control.factories:gn_hpipm",
+    "fatrop": "steerguard.control.factories:fatrop",
 }
 
 PRESETS: dict[str, ControllerVariant] = {

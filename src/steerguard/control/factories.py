@@ -8,7 +8,8 @@ from .angle_mpc import AngleMPC
 from .base import NullController
 from .mpc import TorqueMPC
 
-__all__ = ["torque_mpc", "rti", "exact", "none", "angle_mpc", "rti_hpipm", "gn_hpipm"]
+__all__ = ["torque_mpc", "rti", "exact", "none", "angle_mpc", "rti_hpipm", "gn_hpipm",
+           "fatrop"]
 
 
 def torque_mpc(solver: str, steering: SteeringParams = SteeringParams(),
@@ -88,6 +89,17 @@ def gn_hpipm(**params) -> TorqueMPC:
         Keyword arguments of :func:`torque_mpc`.
     """
     return torque_mpc("gn-hpipm", **params)
+
+
+def fatrop(**params) -> TorqueMPC:
+    """:class:`TorqueMPC` solved to convergence by fatrop on the stage-structured NLP.
+
+    Parameters
+    ----------
+    **params
+        Keyword arguments of :func:`torque_mpc`.
+    """
+    return torque_mpc("fatrop", **params)
 
 
 def none(mpc: MPCParams = MPCParams(), **_ignored) -> NullController:

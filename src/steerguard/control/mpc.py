@@ -36,17 +36,19 @@ from .fallback import MoveGuard, SolveResult, WarmPlan, attempt_solve, shift_pla
 from .identification import SteeringEstimate
 from .ocp import CondensedOCP, build_ocp
 from .rti import CondensedRTI, quiet_stdout
-from .stage import StageRTI
+from .stage import StageFatrop, StageRTI
 
 __all__ = ["TorqueMPC", "SOLVERS", "PREDICTIONS"]
 
-SOLVERS = ("rti", "exact", "rti-daqp", "rti-qrqp", "gn", "sqp", "rti-hpipm", "gn-hpipm")
+SOLVERS = ("rti", "exact", "rti-daqp", "rti-qrqp", "gn", "sqp", "rti-hpipm", "gn-hpipm",
+           "fatrop")
 """Names of the solvers :class:`TorqueMPC` can be built with: ``"rti"`` (qpOASES),
 ``"rti-daqp"`` and ``"rti-qrqp"`` (the same RTI on DAQP or qrqp, see :data:`.rti.QP_PLUGINS`),
 ``"exact"`` (IPOPT), ``"gn"`` (Gauss-Newton SQP on qpOASES, ``GN_STEPS`` steps in one
 CasADi call, checked for convergence) and ``"sqp"`` (CasADi's SQP method on qpOASES), the
 last three to convergence; ``"rti-hpipm"`` and ``"gn-hpipm"``: the RTI and the converged
-Gauss-Newton SQP on the stage-structured (multiple-shooting) QP, solved by HPIPM
+Gauss-Newton SQP on the stage-structured (multiple-shooting) QP, solved by HPIPM, and
+``"fatrop"``, the stage-structured interior-point NLP solver, to convergence
 (:mod:`.stage`)."""
 
 GN_STEPS = 4
@@ -211,7 +213,8 @@ class TorqueMPC(Controller):
         on DAQP, qrqp), ``"exact"`` (IPOPT to convergence), ``"gn"`` (Gauss-Newton SQP to
         convergence, one CasADi call), ``"sqp"`` (SQP on qpOASES to convergence),
         ``"rti-hpipm"`` or ``"gn-hpipm"`` (RTI or converged Gauss-Newton on the
-        stage-structured QP, HPIPM); see :data:`SOLVERS`.
+        stage-structured QP, HPIPM), ``"fatrop"`` (fatrop to convergence on the
+        stage-structured NLP); see :data:`SOLVERS`.
     sqp_steps : int, optional
         Gauss-Newton steps per solve for the ``"rti*"`` solvers [-].
     fail_hook : callable, optional
@@ -261,6 +264,8 @@ class TorqueMPC(Controller):
         elif solver == "gn-hpipm":
             self._solver = StageRTI(self.ocp, "gn_hpipm", max(sqp_steps, GN_STEPS),
                                     step_tol=GN_STEP_TOL)
+        elif solver == "fatrop":
+            self._solver = StageFatrop(self.ocp)
         else:
             self._solver = _ExactSolver(self.ocp, method="sqp" if solver == "sqp" else "ipopt")
         self._moves = MoveGuard(mpc)

@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -43,7 +44,8 @@ from .fallback import SolveResult
 from .ocp import CondensedOCP
 from .rti import quiet_stdout
 
-__all__ = ["StageRTI", "HPIPM_OPTIONS", "HPIPM_INF", "NS", "default_block"]
+__all__ = ["StageRTI", "StageFatrop", "HPIPM_OPTIONS", "HPIPM_INF", "FATROP_OPTIONS", "NS",
+           "default_block"]
 
 NS = NX + 2
 """States per stage of the multiple-shooting QP: zeta (8), the previous torque, the slack."""
@@ -85,6 +87,119 @@ def _quiet():
                 os.dup2(saved, fd)
     finally:
         os.close(saved)
+
+
+def _stage_problem(ocp: CondensedOCP, block: int) -> SimpleNamespace:
+    """The multiple-shooting form of (13) (module docstring) with shooting intervals of
+    ``block`` steps, in SX: variables ``z`` in stage order, parameters ``p`` (as the
+    condensed OCP's), constraints ``lbg(p) <= g(z, p) <= ubg(p)`` in stage order (gap rows,
+    then the stage's own rows), bounds ``lbx(p) <= z <= ubx(p)``, the cost (13a) with its
+    constant Hessian ``H`` and gradient at zero ``gvec``, ``nu`` and ``ng`` per stage, where
+    the torques sit in ``z`` (``iu``) and ``zbar``: ``z`` along the rollout of torques ``U``
+    with slack ``eps_bar`` (both symbols)."""
+    mpc, N, nb = ocp.mpc, ocp.N, block
+    Ts = ocp.Ts
+    p = ca.SX.sym("p", ocp.n_p)
+    zeta0, u_prev = p[:NX], p[NX]
+    kappa = p[NX + 1:NX + 1 + N]
+    ey_min = p[NX + 1 + N:NX + 1 + 2 * N]
+    ey_max = p[NX + 1 + 2 * N:NX + 1 + 3 * N]
+    model = p[ocp.model_slice]
+    eq, wd = model[:3], model[3:]
+
+    # Stage k = 0..K-1 holds the torques of steps k nb .. k nb + nu_k - 1.
+    steps = [list(range(j, min(j + nb, N))) for j in range(0, N, nb)]
+    K = len(steps)
+    nus = [len(st) for st in steps] + [0]
+    offs = np.concatenate([[0], np.cumsum([NS + n for n in nus])]).astype(int)
+    nv = int(offs[-1])
+    z = ca.SX.sym("z", nv)
+
+    def xk(k):
+        return z[int(offs[k]):int(offs[k]) + NS]
+
+    def uk(k):
+        return z[int(offs[k]) + NS:int(offs[k + 1])]
+
+    # The constraints g(z) in stage order, nonlinear (an interval's rollout), and the
+    # cost (13a), quadratic in z.
+    rows, lb, ub, ngs = [], [], [], []
+    cost = mpc.M * z[_EPS] + 0.5e-6 * z[_EPS] ** 2  # the slack's curvature, as condensed
+    zero = ca.DM.zeros(1)
+    for k in range(K + 1):
+        x = xk(k)
+        g_k, lg, ug = [], [], []
+        if k < K:
+            u = uk(k)
+            zeta, prev = x[:NX], x[_V]
+            ey_rows = []  # (13e) of the indices inside the interval, from its rollout
+            for i, j in enumerate(steps[k]):
+                if i > 0:
+                    ey_rows.append(zeta[X.EY])
+                du = u[i] - prev
+                g_k.append(du)  # (13d)
+                lg.append(mpc.dtau_min * Ts)
+                ug.append(mpc.dtau_max * Ts)
+                cost += mpc.Q * u[i] ** 2 + mpc.R * du ** 2  # (13a)
+                zeta = ocp.stage(zeta, u[i] + wd[j], kappa[j], eq)  # (13b)
+                prev = u[i]
+            nxt = xk(k + 1)
+            # Gap rows: x_{k+1} = F_k(x_k, u_k), the last torque, the slack.
+            # (written so, x_{k+1} - F, as fatrop requires; HPIPM takes either sign).
+            gap = [nxt[:NX] - zeta, nxt[_V] - prev, nxt[_EPS] - x[_EPS]]
+            first = steps[k][0]  # index of x_k: its own (13e) rows come first
+            idx = ([first] if k > 0 else []) + steps[k][1:]
+            eys = ([x[X.EY]] if k > 0 else []) + ey_rows
+        else:
+            gap = []
+            idx, eys = [N], [x[X.EY]]
+        for i, ey in zip(idx, eys, strict=True):  # (13e), index i
+            g_k += [ey + x[_EPS], x[_EPS] - ey]
+            lg += [ey_min[i - 1], -ey_max[i - 1]]
+            ug += [np.inf, np.inf]
+        if gap:
+            rows += gap
+            lb += [ca.DM.zeros(NX), zero, zero]
+            ub += [ca.DM.zeros(NX), zero, zero]
+        rows += g_k
+        lb += lg
+        ub += ug
+        ngs.append(len(g_k))
+    g = ca.vertcat(*rows)
+    H, grad = ca.hessian(cost, z)
+    H = ca.evalf(H)
+    gvec = ca.evalf(ca.substitute(grad, z, ca.DM.zeros(nv)))
+
+    inf = np.inf
+    lbx = ca.SX(np.full(nv, -inf))
+    ubx = ca.SX(np.full(nv, inf))
+    for k in range(K):  # (13c)
+        lbx[int(offs[k]) + NS:int(offs[k + 1])] = mpc.tau_min
+        ubx[int(offs[k]) + NS:int(offs[k + 1])] = mpc.tau_max
+    lbx[:NX], ubx[:NX] = zeta0, zeta0  # (13f): the measured state
+    lbx[_V], ubx[_V] = u_prev, u_prev
+    lbx[_EPS] = 0.0  # eps >= 0 (13f)
+
+    # The QP in the step dz from the linearisation point zbar (the rollout of U, the
+    # torques shifted into v, the slack): its bounds stay of the size of a step, whatever
+    # the size of the states (HPIPM bounds every state, infinities by +-inf).
+    U = ca.SX.sym("U", N)
+    eps_bar = ca.SX.sym("eps")
+    parts = []
+    zeta, prev = zeta0, u_prev
+    for k in range(K + 1):
+        parts += [zeta, prev, eps_bar]
+        if k < K:
+            parts.append(U[steps[k]])
+            for j in steps[k]:
+                zeta = ocp.stage(zeta, U[j] + wd[j], kappa[j], eq)
+            prev = U[steps[k][-1]]
+    zbar = ca.vertcat(*parts)
+    zbar = ca.vertcat(*parts)
+    iu = [int(offs[k]) + NS + i for k in range(K) for i in range(nus[k])]
+    return SimpleNamespace(z=z, p=p, g=g, lbg=ca.vertcat(*lb), ubg=ca.vertcat(*ub),
+                           cost=cost, H=H, gvec=gvec, lbx=lbx, ubx=ubx, U=U,
+                           eps_bar=eps_bar, zbar=zbar, nus=nus, ngs=ngs, iu=iu, nv=nv)
 
 
 def default_block(N: int) -> int:
@@ -154,117 +269,22 @@ class StageRTI:
         """``data(U, eps, p) -> (A, lba, uba, lbx, ubx, g, zbar)`` of the QP in the step from
         ``zbar``, the rollout of ``U`` with the slack ``eps`` (SX); the QP's (constant)
         Hessian, and ``nu`` and ``ng`` per stage."""
-        ocp, mpc, N, nb = self.ocp, self.ocp.mpc, self.ocp.N, self.block
-        Ts = ocp.Ts
-        p = ca.SX.sym("p", ocp.n_p)
-        zeta0, u_prev = p[:NX], p[NX]
-        kappa = p[NX + 1:NX + 1 + N]
-        ey_min = p[NX + 1 + N:NX + 1 + 2 * N]
-        ey_max = p[NX + 1 + 2 * N:NX + 1 + 3 * N]
-        model = p[ocp.model_slice]
-        eq, wd = model[:3], model[3:]
-
-        # Stage k = 0..K-1 holds the torques of steps k nb .. k nb + nu_k - 1.
-        steps = [list(range(j, min(j + nb, N))) for j in range(0, N, nb)]
-        K = len(steps)
-        nus = [len(st) for st in steps] + [0]
-        offs = np.concatenate([[0], np.cumsum([NS + n for n in nus])]).astype(int)
-        nv = int(offs[-1])
-        z = ca.SX.sym("z", nv)
-
-        def xk(k):
-            return z[int(offs[k]):int(offs[k]) + NS]
-
-        def uk(k):
-            return z[int(offs[k]) + NS:int(offs[k + 1])]
-
-        # The constraints g(z) in stage order, nonlinear (an interval's rollout), and the
-        # cost (13a), quadratic in z.
-        rows, lb, ub, ngs = [], [], [], []
-        cost = mpc.M * z[_EPS] + 0.5e-6 * z[_EPS] ** 2  # the slack's curvature, as condensed
-        zero = ca.DM.zeros(1)
-        for k in range(K + 1):
-            x = xk(k)
-            g_k, lg, ug = [], [], []
-            if k < K:
-                u = uk(k)
-                zeta, prev = x[:NX], x[_V]
-                ey_rows = []  # (13e) of the indices inside the interval, from its rollout
-                for i, j in enumerate(steps[k]):
-                    if i > 0:
-                        ey_rows.append(zeta[X.EY])
-                    du = u[i] - prev
-                    g_k.append(du)  # (13d)
-                    lg.append(mpc.dtau_min * Ts)
-                    ug.append(mpc.dtau_max * Ts)
-                    cost += mpc.Q * u[i] ** 2 + mpc.R * du ** 2  # (13a)
-                    zeta = ocp.stage(zeta, u[i] + wd[j], kappa[j], eq)  # (13b)
-                    prev = u[i]
-                nxt = xk(k + 1)
-                # Gap rows: x_{k+1} = F_k(x_k, u_k), the last torque, the slack.
-                gap = [zeta - nxt[:NX], prev - nxt[_V], x[_EPS] - nxt[_EPS]]
-                first = steps[k][0]  # index of x_k: its own (13e) rows come first
-                idx = ([first] if k > 0 else []) + steps[k][1:]
-                eys = ([x[X.EY]] if k > 0 else []) + ey_rows
-            else:
-                gap = []
-                idx, eys = [N], [x[X.EY]]
-            for i, ey in zip(idx, eys, strict=True):  # (13e), index i
-                g_k += [ey + x[_EPS], x[_EPS] - ey]
-                lg += [ey_min[i - 1], -ey_max[i - 1]]
-                ug += [np.inf, np.inf]
-            if gap:
-                rows += gap
-                lb += [ca.DM.zeros(NX), zero, zero]
-                ub += [ca.DM.zeros(NX), zero, zero]
-            rows += g_k
-            lb += lg
-            ub += ug
-            ngs.append(len(g_k))
-        g = ca.vertcat(*rows)
-        lin = ca.Function("stage_lin", [z, p], [g, ca.jacobian(g, z)])
-        H, grad = ca.hessian(cost, z)
-        H = ca.evalf(H)
-        gvec = ca.evalf(ca.substitute(grad, z, ca.DM.zeros(nv)))
-
-        inf = np.inf
-        lbx = ca.SX(np.full(nv, -inf))
-        ubx = ca.SX(np.full(nv, inf))
-        for k in range(K):  # (13c)
-            lbx[int(offs[k]) + NS:int(offs[k + 1])] = mpc.tau_min
-            ubx[int(offs[k]) + NS:int(offs[k + 1])] = mpc.tau_max
-        lbx[:NX], ubx[:NX] = zeta0, zeta0  # (13f): the measured state
-        lbx[_V], ubx[_V] = u_prev, u_prev
-        lbx[_EPS] = 0.0  # eps >= 0 (13f)
-
-        # The QP in the step dz from the linearisation point zbar (the rollout of U, the
-        # torques shifted into v, the slack): its bounds stay of the size of a step, whatever
-        # the size of the states (HPIPM bounds every state, infinities by +-inf).
-        U = ca.SX.sym("U", N)
-        eps_bar = ca.SX.sym("eps")
-        parts = []
-        zeta, prev = zeta0, u_prev
-        for k in range(K + 1):
-            parts += [zeta, prev, eps_bar]
-            if k < K:
-                parts.append(U[steps[k]])
-                for j in steps[k]:
-                    zeta = ocp.stage(zeta, U[j] + wd[j], kappa[j], eq)
-                prev = U[steps[k][-1]]
-        zbar = ca.vertcat(*parts)
+        pr = _stage_problem(self.ocp, self.block)
+        z, p, zbar, H = pr.z, pr.p, pr.zbar, pr.H
+        lin = ca.Function("stage_lin", [z, p], [pr.g, ca.jacobian(pr.g, z)])
         g0, A = lin(zbar, p)
         data = ca.Function(
-            "stage_qp_data", [U, eps_bar, p],
-            [A, ca.vertcat(*lb) - g0, ca.vertcat(*ub) - g0, lbx - zbar, ubx - zbar,
-             gvec + ca.mtimes(H, zbar), zbar],
+            "stage_qp_data", [pr.U, pr.eps_bar, p],
+            [A, pr.lbg - g0, pr.ubg - g0, pr.lbx - zbar, pr.ubx - zbar,
+             pr.gvec + ca.mtimes(H, zbar), zbar],
             ["U", "eps", "p"], ["A", "lba", "uba", "lbx", "ubx", "g", "zbar"])
-        self._iu = [int(offs[k]) + NS + i for k in range(K) for i in range(nus[k])]
-        return data, H, nus, ngs
+        self._iu = pr.iu
+        return data, H, pr.nus, pr.ngs
 
-    def _build(self) -> None:
-        """Build the QP and the step function, and make the warm-up call."""
-        ocp, N = self.ocp, self.N
-        m = ocp.mpc.moves_per_solve
+    def _iterate(self, U: ca.MX, eps: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, list]:
+        """The solver's part of the step function, from the shifted torques ``U`` [Nm] and
+        slack ``eps`` [m]: ``sqp_steps`` Gauss-Newton steps on HPIPM. Returns the new
+        torques, slack, the last step's largest torque change [Nm] and extra outputs."""
         data, H, nus, ngs = self._qp_data()
         H = ca.sparsify(H)
         nv = data.sparsity_out(0).size2()
@@ -274,11 +294,6 @@ class StageRTI:
         with quiet_stdout():
             qp = ca.conic(f"{self.name}_qp", "hpipm",
                           {"h": H.sparsity(), "a": data.sparsity_out(0)}, opts)
-
-        w_prev = ca.MX.sym("w_prev", N + 1)
-        p = ca.MX.sym("p", ocp.n_p)
-        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))  # the shift
-        eps = w_prev[N]
         iu = self._iu
         zeros_v, zeros_a = ca.DM.zeros(nv), ca.DM.zeros(data.sparsity_out(0).size1())
         step = ca.MX(0.0)
@@ -296,6 +311,16 @@ class StageRTI:
             U_new = ca.vertcat(*[z[i] for i in iu])
             step = ca.norm_inf(U_new - U)
             U, eps = U_new, z[_EPS]
+        return U, eps, step, lam
+
+    def _build(self) -> None:
+        """Build the step function around :meth:`_iterate`, and make the warm-up call."""
+        ocp, N = self.ocp, self.N
+        m = ocp.mpc.moves_per_solve
+        w_prev = ca.MX.sym("w_prev", N + 1)
+        p = ca.MX.sym("p", ocp.n_p)
+        U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))  # the shift
+        U, eps, step, lam = self._iterate(U, w_prev[N], p)
         w = ca.vertcat(U, eps)
         kappa = p[NX + 1:NX + 1 + N]
         Xs = ocp.rollout(p[:NX], U, kappa, p[ocp.model_slice])
@@ -306,7 +331,7 @@ class StageRTI:
         self._fn = ca.Function(f"{self.name}_step", [w_prev, p],
                                [ca.vertcat(*out), ca.vertcat(*lam)],
                                ["w_prev", "p"], ["out", "lam_a"])
-        self._nw, self._nv = N + 1, nv
+        self._nw = N + 1
         self._in_w = np.zeros(N + 1)
         self._in_p = np.zeros(ocp.n_p)
         self._n_out = N + 2 + (N + 1) * NX
@@ -315,7 +340,7 @@ class StageRTI:
         self._buf.set_arg(0, memoryview(self._in_w))
         self._buf.set_arg(1, memoryview(self._in_p))
         self._buf.set_res(0, memoryview(self._out))
-        self._lam = np.zeros(self._fn.numel_out(1))  # the QPs' multipliers (not used)
+        self._lam = np.zeros(self._fn.numel_out(1))  # the multipliers (not used)
         self._buf.set_res(1, memoryview(self._lam))
         z = np.zeros(NX)
         z[X.VX] = 10.0
@@ -369,7 +394,7 @@ class StageRTI:
         out = self._out.copy()  # the buffer is overwritten by the next call
         nw, n = self._nw, self._n_out
         if not np.all(np.isfinite(out[:n])):
-            nan.message = "HPIPM failed (non-finite solution)"
+            nan.message = f"{self.qp_plugin} failed (non-finite solution)"
             return nan
         ok, msg = True, ""
         if self.step_tol is not None and not out[n] <= self.step_tol:
@@ -377,3 +402,70 @@ class StageRTI:
                               f"{out[n]:.3g} Nm > {self.step_tol:g} Nm")
         return SolveResult(out[:nw], float(out[nw]), self.sqp_steps, ok, msg,
                            out[nw + 1:n].reshape(self.N + 1, NX))
+
+
+FATROP_OPTIONS: dict = {"print_level": 0, "tol": 1e-9, "mu_init": 1e-6, "bound_push": 1e-8,
+                        "bound_frac": 1e-8, "max_iter": 100}
+"""Options of fatrop (CasADi's ``fatrop`` dict). Started at the rollout of the shifted plan,
+which is close to the solution, a small initial barrier and bound push cut the iterations
+from 7 to 4 at N = 10 (measured on the paper case's states; fatrop 1.1.8 as built into
+CasADi 3.8.2 refuses ``warm_start_init_point``)."""
+
+
+class StageFatrop(StageRTI):
+    """fatrop (an interior-point NLP solver on the stage structure, Riccati recursion) to
+    convergence on the multiple-shooting form of (13) (module docstring), one CasADi call
+    per solve, started from the rollout of the shifted previous plan.
+
+    The structure is given to fatrop (``structure_detection = "manual"``): variables in
+    stage order, the gap rows ``x_{k+1} - F(x_k, u_k) = 0`` of each stage followed by its
+    own rows (13d), (13e); the measured state (13f) is fixed by equality rows of stage 0.
+
+    Parameters
+    ----------
+    ocp : CondensedOCP
+        The description of (13); its ``stage`` function gives the dynamics (13b).
+    name : str, optional
+        Name of the CasADi functions (diagnostics only).
+    fatrop : dict, optional
+        fatrop options (default :data:`FATROP_OPTIONS`).
+    block : int, optional
+        Prediction steps per shooting interval [-], 1..N (default 1: a stage per step).
+    """
+
+    def __init__(self, ocp: CondensedOCP, name: str = "fatrop", fatrop: dict | None = None,
+                 block: int = 1) -> None:
+        self._fatrop = dict(FATROP_OPTIONS if fatrop is None else fatrop)
+        super().__init__(ocp, name, block=block)
+        self.qp_plugin = "fatrop"
+
+    def _iterate(self, U: ca.MX, eps: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, list]:
+        """fatrop from the rollout of ``U`` [Nm] with slack ``eps`` [m]; returns the
+        torques, slack, 0 (no step size) and the multipliers as extra output."""
+        pr = _stage_problem(self.ocp, self.block)
+        n0, nf = NS, NX + 1  # after the gap rows of stage 0: fix zeta_0 and v_0 (13f)
+        fix = pr.z[:nf] - pr.p[:nf]
+        g = ca.vertcat(pr.g[:n0], fix, pr.g[n0:])
+        ngs = list(pr.ngs)
+        ngs[0] += nf
+        zeros = ca.DM.zeros(nf)
+        lbg = ca.vertcat(pr.lbg[:n0], zeros, pr.lbg[n0:])
+        ubg = ca.vertcat(pr.ubg[:n0], zeros, pr.ubg[n0:])
+        lbx = ca.vertcat(-ca.DM.inf(nf), pr.lbx[nf:])
+        ubx = ca.vertcat(ca.DM.inf(nf), pr.ubx[nf:])
+        bounds = ca.Function("fatrop_bounds", [pr.U, pr.eps_bar, pr.p],
+                             [lbg, ubg, lbx, ubx, pr.zbar])
+        K = len(ngs) - 1
+        opts = {"structure_detection": "manual", "N": K, "nx": [NS] * (K + 1),
+                "nu": pr.nus, "ng": ngs, "fatrop": self._fatrop, "print_time": False,
+                "error_on_fail": True}
+        with quiet_stdout():
+            nlp = ca.nlpsol(f"{self.name}_nlp", "fatrop",
+                            {"x": pr.z, "p": pr.p, "f": pr.cost, "g": g}, opts)
+        lbg_, ubg_, lbx_, ubx_, z0 = bounds(U, eps, p)
+        sol = nlp(x0=z0, p=p, lbg=lbg_, ubg=ubg_, lbx=lbx_, ubx=ubx_)
+        z = sol["x"]
+        return (ca.vertcat(*[z[i] for i in pr.iu]), z[_EPS], ca.MX(0.0), [sol["lam_g"]])
+
+    def reset(self) -> None:
+        """Nothing to forget: every solve starts from the shifted plan alone."""
