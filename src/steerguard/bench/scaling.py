@@ -65,7 +65,8 @@ def _with_tvs(obs, n_tvs: int):
 
 def step_scaling(horizons: Sequence[int] = (10, 20, 50, 100),
                  tvs: Sequence[int] = (1, 5, 25),
-                 solvers: Sequence[str] = ("rti", "rti-daqp"), passes: int = 2) -> list[dict]:
+                 solvers: Sequence[str] = ("rti", "rti-daqp", "rti-hpipm"),
+                 passes: int = 2) -> list[dict]:
     """Table 1 (module docstring): one row per (solver, N, TVs).
 
     Parameters
@@ -205,8 +206,9 @@ def sweep_scaling(sizes: Sequence[int] = (4, 16), with_dask: bool = True) -> lis
 
 def run(json_path: str | None = None, horizons: Sequence[int] = (10, 20, 50, 100),
         tvs: Sequence[int] = (1, 5, 25), sizes: Sequence[int] = (4, 16),
-        with_dask: bool = True) -> dict:
-    """All three tables (module docstring).
+        with_dask: bool = True, solvers: Sequence[str] = ("rti", "rti-daqp", "rti-hpipm"),
+        steps_only: bool = False) -> dict:
+    """All three tables (module docstring), or the first alone.
 
     Parameters
     ----------
@@ -220,6 +222,10 @@ def run(json_path: str | None = None, horizons: Sequence[int] = (10, 20, 50, 100
         Sweep sizes of the sweep table [cases].
     with_dask : bool
         Whether the sweep table includes a 2-worker Dask LocalCluster.
+    solvers : sequence of str
+        Solvers of the step table (:data:`steerguard.control.mpc.SOLVERS`).
+    steps_only : bool
+        Only the step table (the loop and sweep tables empty).
 
     Returns
     -------
@@ -227,9 +233,10 @@ def run(json_path: str | None = None, horizons: Sequence[int] = (10, 20, 50, 100
     ``python``, ``wall_s`` (of the whole benchmark [s]).
     """
     t0 = time.perf_counter()
-    out = {"steps": step_scaling(horizons, tvs), "loop": loop_scaling(tvs),
-           "sweep": sweep_scaling(sizes, with_dask), "cpus": os.cpu_count(),
-           "python": platform.python_version()}
+    out = {"steps": step_scaling(horizons, tvs, solvers),
+           "loop": [] if steps_only else loop_scaling(tvs),
+           "sweep": [] if steps_only else sweep_scaling(sizes, with_dask),
+           "cpus": os.cpu_count(), "python": platform.python_version()}
     out["wall_s"] = time.perf_counter() - t0
     if json_path:
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)
@@ -275,7 +282,8 @@ def _ints(text: str, what: str, ap: argparse.ArgumentParser, least: int) -> tupl
 @fill_doc(cli_entry=CLI_ENTRY)
 def main(argv: Sequence[str] | None = None) -> int:
     """``steerguard bench scaling [--horizons 10,20,50,100] [--tvs 1,5,25] [--cases 4,16]
-    [--no-dask] [--json FILE]``; bad input: one line on stderr, exit status 2.
+    [--no-dask] [--solvers rti,rti-daqp,rti-hpipm] [--steps-only] [--json FILE]``; bad
+    input: one line on stderr, exit status 2.
 
     {cli_entry}
     """
@@ -285,9 +293,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--tvs", default="1,5,25", help="numbers of TVs")
     ap.add_argument("--cases", default="4,16", help="sweep sizes [cases]")
     ap.add_argument("--no-dask", action="store_true", help="leave out the Dask cluster")
+    ap.add_argument("--solvers", default="rti,rti-daqp,rti-hpipm",
+                    help="solvers of the step table (comma-separated)")
+    ap.add_argument("--steps-only", action="store_true", help="only the step table")
     ap.add_argument("--json", metavar="FILE", default=None)
     a = ap.parse_args(argv)
+    from ..control.mpc import SOLVERS
+
+    solvers = tuple(v for v in a.solvers.split(",") if v)
+    if not solvers or any(v not in SOLVERS for v in solvers):
+        ap.error(f"--solvers {a.solvers}: expected names from {', '.join(SOLVERS)}")
     res = run(a.json, _ints(a.horizons, "--horizons", ap, 3), _ints(a.tvs, "--tvs", ap, 1),
-              _ints(a.cases, "--cases", ap, 1), not a.no_dask)
+              _ints(a.cases, "--cases", ap, 1), not a.no_dask, solvers, a.steps_only)
     _print(res)
     return 0

@@ -3,7 +3,7 @@ the same OCP (13).
 
 Methods: every solver of :class:`TorqueMPC` (``rti``, ``rti2`` = rti with two Gauss-Newton
 steps, ``rti-daqp``, ``rti-qrqp``, ``gn``, ``sqp``, ``exact``, and the stage-structured
-``rti-hpipm``, ``gn-hpipm``), ``do-mpc``, and the generated C
+``rti-hpipm``, ``gn-hpipm``, ``fatrop``), ``do-mpc``, and the generated C
 step called through ``ctypes`` (``c-daqp``, ``c-qrqp``; built with the system C compiler
 into a temporary folder). Besides, the C example program times the generated step on the
 same states by itself (``clock_gettime``, no Python), reported with its ratio to the
@@ -197,8 +197,8 @@ def _cpu_timed(obj, attr: str, sink: list[float]) -> None:
     setattr(obj, attr, timed)
 
 
-DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "rti-hpipm", "gn", "gn-hpipm", "sqp", "exact",
-                   "do-mpc", "c-daqp")
+DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "rti-hpipm", "gn", "gn-hpipm", "fatrop", "sqp",
+                   "exact", "do-mpc", "c-daqp")
 """Methods of the default run (``rti-qrqp`` and ``c-qrqp`` on request: milliseconds)."""
 METHODS = (*DEFAULT_METHODS, "rti-qrqp", "c-qrqp")
 

@@ -1,14 +1,17 @@
-"""Stage-structured (multiple-shooting) solvers of the OCP (13): the RTI on HPIPM.
+"""Stage-structured (multiple-shooting) solvers of the OCP (13): the RTI on HPIPM and fatrop.
 
 The condensed QP of :mod:`.rti` is dense in the N torques, so its cost grows like N^3.
-Here the same Gauss-Newton step is solved as the *non-condensed* QP, with the states kept as
-variables and the stage structure handed to HPIPM (a Riccati-based interior-point method,
-cost linear in N), through CasADi's ``conic(..., "hpipm", ...)``.
+Here the same problem keeps the states as variables and hands its stage structure to a
+Riccati-based solver, whose cost grows linearly in N: HPIPM (interior-point QP) through
+CasADi's ``conic(..., "hpipm", ...)`` for the RTI (:class:`StageRTI`), and fatrop
+(interior-point NLP) through ``nlpsol(..., "fatrop", ...)`` to convergence
+(:class:`StageFatrop`).
 
-Stage ``k = 0..N`` has the state ``x_k = [zeta_k (8), v_k, eps_k]`` and, for ``k < N``,
-the input ``u_k`` [Nm]: ``v_k`` carries the previous torque u_{k-1} [Nm] (for the rate
-rows (13d)) and ``eps_k`` the one slack of (13e) [m], both as states so that every
-constraint and cost term involves one stage only::
+Stage ``k`` has the state ``x_k = [zeta_k (8), v_k, eps_k]`` and the torques of its
+shooting interval (``block`` prediction steps, the last interval shorter): ``v_k`` carries
+the torque before the interval, u_{j-1} [Nm] (for the rate rows (13d)), and ``eps_k`` the
+one slack of (13e) [m], both as states so that every constraint and cost term involves one
+stage only. With intervals of one step::
 
     zeta_{k+1} = F(zeta_k, u_k + w_k, kappa_k)                        (13b)
     v_{k+1} = u_k,   eps_{k+1} = eps_k
@@ -18,15 +21,18 @@ constraint and cost term involves one stage only::
     tau_min <= u_k <= tau_max                                          (13c)
     cost: sum_k Q u_k^2 + R (u_k - v_k)^2, plus M eps_0                (13a)
 
-The dynamics are linearised along the rollout of the shifted previous plan from the measured
-state (so the gaps are closed at the linearisation point and the QP is the condensed RTI's
-QP, written with the states). The QP's variables are ordered ``[x_0, u_0, x_1, u_1, ...,
-x_N]`` and its rows ``[gap_0, stage rows_0, gap_1, stage rows_1, ..., stage rows_N]``, with
-the gap rows ``A_k x_k + B_k u_k - x_{k+1} = -c_k``: the layout of CasADi's HPIPM
-interface, given to it explicitly (``N``, ``nx``, ``nu``, ``ng``).
+With longer intervals F is the interval's rollout and the (13e) rows inside an interval are
+functions of its first state and its torques (partial condensing: fewer, larger stages).
+The variables are ordered ``[x_0, u_0, x_1, u_1, ..., x_K]`` and the rows ``[gap_0, stage
+rows_0, gap_1, stage rows_1, ..., stage rows_K]``, the gap rows ``x_{k+1} - F(x_k, u_k) =
+0``: the layout CasADi's HPIPM and fatrop interfaces take, given to them explicitly (``N``,
+``nx``, ``nu``, ``ng``).
 
-:class:`StageRTI` has the interface of :class:`.rti.CondensedRTI` (one CasADi call per
-solve, ``reset``, ``solve``, ``function``), so :class:`~.mpc.TorqueMPC` uses either.
+The RTI linearises along the rollout of the shifted previous plan from the measured state:
+the gaps are closed at the linearisation point, so its QP is the condensed RTI's QP written
+with the states, and its step the same to the QP solvers' tolerances. Both classes have the
+interface of :class:`.rti.CondensedRTI` (one CasADi call per solve, ``reset``, ``solve``,
+``function``), so :class:`~.mpc.TorqueMPC` uses any of them.
 """
 
 from __future__ import annotations
