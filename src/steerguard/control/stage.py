@@ -59,9 +59,10 @@ _V, _EPS = NX, NX + 1  # where v_k and eps_k sit in x_k
 
 HPIPM_OPTIONS: dict = {"mode": "robust", "iter_max": 100, "res_g_max": 1e-9,
                        "res_b_max": 1e-9, "res_d_max": 1e-9, "res_m_max": 1e-9}
-"""Options of HPIPM (CasADi's ``hpipm`` dict). Its default tolerances (1e-8 on the
-residuals, in its own scaling) left the first move about 1e-5 Nm from qpOASES' active-set
-answer; these make the interior point converge further (measured)."""
+"""Options of HPIPM (CasADi's ``hpipm`` dict): its robust mode, residuals to 1e-9 and up
+to 100 iterations. On the paper case's states at N = 10 the first moves are then 2e-11 Nm
+from the condensed qpOASES RTI's (1e-8 Nm with HPIPM's defaults); the solve time hardly
+depends on these tolerances (measured at N = 50)."""
 
 HPIPM_INF = 1e4
 """What HPIPM is given for an infinite bound (CasADi's ``inf``) [unit of the bound]: its
@@ -213,7 +214,8 @@ def default_block(N: int) -> int:
     ``max(2, N // 10)``, at most N.
 
     Measured on the paper case's states (HPIPM, rti): at N = 50, intervals of 1, 2, 5, 10,
-    25, 50 steps took 2.7, 1.7, 1.1, 1.1, 1.8, 3.1 ms (median); at N = 10, 1 and 2 steps
+    25, 50 steps took 2.7, 1.7, 1.1, 1.1, 1.8, 3.1 ms (median wall time, one run each); at
+    N = 10, 1 and 2 steps
     0.54 and 0.34 ms. The per-stage overhead of the HPIPM interface favours fewer stages,
     the dense blocks more of them.
 
