@@ -215,8 +215,7 @@ def default_block(N: int) -> int:
 
     Measured on the paper case's states (HPIPM, rti): at N = 50, intervals of 1, 2, 5, 10,
     25, 50 steps took 2.7, 1.7, 1.1, 1.1, 1.8, 3.1 ms (median wall time, one run each); at
-    N = 10, 1 and 2 steps
-    0.54 and 0.34 ms. The per-stage overhead of the HPIPM interface favours fewer stages,
+    N = 10, 1 and 2 steps 0.54 and 0.34 ms. The per-stage overhead of the HPIPM interface favours fewer stages,
     the dense blocks more of them.
 
     Parameters
