@@ -103,7 +103,20 @@ def _stage_problem(ocp: CondensedOCP, block: int) -> SimpleNamespace:
     then the stage's own rows), bounds ``lbx(p) <= z <= ubx(p)``, the cost (13a) with its
     constant Hessian ``H`` and gradient at zero ``gvec``, ``nu`` and ``ng`` per stage, where
     the torques sit in ``z`` (``iu``) and ``zbar``: ``z`` along the rollout of torques ``U``
-    with slack ``eps_bar`` (both symbols)."""
+    with slack ``eps_bar`` (both symbols).
+
+    Parameters
+    ----------
+    ocp : CondensedOCP
+        The description of (13) (its ``stage`` function, bounds, weights, layout of ``p``).
+    block : int
+        Prediction steps per shooting interval [-], 1..N.
+
+    Returns
+    -------
+    SimpleNamespace
+        ``z, p, g, lbg, ubg, cost, H, gvec, lbx, ubx, U, eps_bar, zbar, nus, ngs, iu, nv``.
+    """
     mpc, N, nb = ocp.mpc, ocp.N, block
     Ts = ocp.Ts
     p = ca.SX.sym("p", ocp.n_p)
@@ -215,8 +228,8 @@ def default_block(N: int) -> int:
 
     Measured on the paper case's states (HPIPM, rti): at N = 50, intervals of 1, 2, 5, 10,
     25, 50 steps took 2.7, 1.7, 1.1, 1.1, 1.8, 3.1 ms (median wall time, one run each); at
-    N = 10, 1 and 2 steps 0.54 and 0.34 ms. The per-stage overhead of the HPIPM interface favours fewer stages,
-    the dense blocks more of them.
+    N = 10, 1 and 2 steps 0.54 and 0.34 ms. The per-stage overhead of the HPIPM interface
+    favours fewer stages, the dense blocks more of them.
 
     Parameters
     ----------
@@ -289,9 +302,23 @@ class StageRTI:
         return data, H, pr.nus, pr.ngs
 
     def _iterate(self, U: ca.MX, eps: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, list]:
-        """The solver's part of the step function, from the shifted torques ``U`` [Nm] and
-        slack ``eps`` [m]: ``sqp_steps`` Gauss-Newton steps on HPIPM. Returns the new
-        torques, slack, the last step's largest torque change [Nm] and extra outputs."""
+        """The solver's part of the step function: ``sqp_steps`` Gauss-Newton steps on HPIPM.
+
+        Parameters
+        ----------
+        U : casadi.MX
+            The shifted torques u_0..u_{N-1} [Nm].
+        eps : casadi.MX
+            The previous slack [m].
+        p : casadi.MX
+            The OCP parameters.
+
+        Returns
+        -------
+        tuple
+            The new torques [Nm], slack [m], the last step's largest torque change [Nm] and
+            a list of extra outputs (the QPs' multipliers).
+        """
         data, H, nus, ngs = self._qp_data()
         H = ca.sparsify(H)
         nv = data.sparsity_out(0).size2()
@@ -447,8 +474,22 @@ class StageFatrop(StageRTI):
         self.qp_plugin = "fatrop"
 
     def _iterate(self, U: ca.MX, eps: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, list]:
-        """fatrop from the rollout of ``U`` [Nm] with slack ``eps`` [m]; returns the
-        torques, slack, 0 (no step size) and the multipliers as extra output."""
+        """fatrop to convergence, started at the rollout of ``U`` with slack ``eps``.
+
+        Parameters
+        ----------
+        U : casadi.MX
+            The shifted torques u_0..u_{N-1} [Nm].
+        eps : casadi.MX
+            The previous slack [m].
+        p : casadi.MX
+            The OCP parameters.
+
+        Returns
+        -------
+        tuple
+            The torques [Nm], slack [m], 0 (no step size) and ``[lam_g]``.
+        """
         pr = _stage_problem(self.ocp, self.block)
         n0, nf = NS, NX + 1  # after the gap rows of stage 0: fix zeta_0 and v_0 (13f)
         fix = pr.z[:nf] - pr.p[:nf]
