@@ -142,6 +142,6 @@ def test_stage_solvers_run_the_paper_case(kind):
     ref = run_scenario(paper, "rti")
     log = run_scenario(paper, kind)
     assert set(log.solve_status) == {"ok"}
-    assert log.record.controller == kind if log.record is not None else True
+    assert log.record is None or log.record.controller == kind
     assert np.max(np.abs(log.tau_cmd - ref.tau_cmd)) <= 1e-3
     assert np.min(ref.tau_cmd) < -2.0  # the intervention happened
