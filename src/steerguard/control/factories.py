@@ -8,7 +8,8 @@ from .angle_mpc import AngleMPC
 from .base import NullController
 from .mpc import TorqueMPC
 
-__all__ = ["torque_mpc", "rti", "exact", "none", "angle_mpc"]
+__all__ = ["torque_mpc", "rti", "exact", "none", "angle_mpc", "rti_hpipm", "gn_hpipm",
+           "fatrop"]
 
 
 def torque_mpc(solver: str, steering: SteeringParams = SteeringParams(),
@@ -65,6 +66,40 @@ def exact(**params) -> TorqueMPC:
         Keyword arguments of :func:`torque_mpc`.
     """
     return torque_mpc("exact", **params)
+
+
+def rti_hpipm(**params) -> TorqueMPC:
+    """:class:`TorqueMPC` with the real-time iteration on the stage-structured QP (HPIPM).
+
+    Parameters
+    ----------
+    **params
+        Keyword arguments of :func:`torque_mpc`.
+    """
+    return torque_mpc("rti-hpipm", **params)
+
+
+def gn_hpipm(**params) -> TorqueMPC:
+    """:class:`TorqueMPC` solved to convergence by Gauss-Newton SQP on the stage-structured
+    QP (HPIPM).
+
+    Parameters
+    ----------
+    **params
+        Keyword arguments of :func:`torque_mpc`.
+    """
+    return torque_mpc("gn-hpipm", **params)
+
+
+def fatrop(**params) -> TorqueMPC:
+    """:class:`TorqueMPC` solved to convergence by fatrop on the stage-structured NLP.
+
+    Parameters
+    ----------
+    **params
+        Keyword arguments of :func:`torque_mpc`.
+    """
+    return torque_mpc("fatrop", **params)
 
 
 def none(mpc: MPCParams = MPCParams(), **_ignored) -> NullController:
