@@ -117,7 +117,8 @@ class _Trace:
 
 
 def simulate(scenario: Scenario, controller: Controller | None = None,
-             traffic: Callable[[Scenario, float], Any] | None = None) -> RunLog:
+             traffic: Callable[[Scenario, float], Any] | None = None,
+             fast: bool | None = None) -> RunLog:
     """Run ``scenario`` in closed loop with ``controller`` and return the log.
 
     Parameters
@@ -137,6 +138,10 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         ``traffic(scenario, ev_s0)`` builds the traffic model (see
         :class:`~steerguard.sim.world.World`); ``None``: our IDM traffic. This is how an
         adapter (SUMO) drives the TVs without ``sim`` importing it.
+    fast : bool, optional
+        Run the fine steps compiled (:mod:`steerguard.sim.fast`; the same log). None
+        (default): when :func:`steerguard.sim.fast.unsupported` allows it, else today's
+        loop, saying why once; False: today's loop; True: compiled, or ``ValueError``.
 
     Returns
     -------
@@ -171,6 +176,23 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
     trace = _Trace(K, world.traffic.n, dt)
     ctrl.reset()
     world.reset()
+    if fast is not False:
+        from . import fast as compiled
+
+        why = compiled.unsupported(sc, traffic)
+        if why is not None and fast:
+            world.close()
+            raise ValueError(f"{sc.source or sc.name}: fast = True: {why}")
+        if why is None:
+            try:
+                return compiled.simulate_compiled(sc, ctrl, world, trace, K, per_solve)
+            except compiled.FastLoopError as e:
+                if fast:
+                    raise
+                why = str(e)
+                ctrl.reset()
+                world.reset()
+        compiled.note_fallback(why)
     moves, per_move, k_solve = np.zeros(1), 1, 0
     wall0 = time.perf_counter()
     try:
@@ -202,9 +224,32 @@ def simulate(scenario: Scenario, controller: Controller | None = None,
         world.close()
     wall = time.perf_counter() - wall0
     trace.close(K, world)
+    return run_log(sc, ctrl, world, trace, asdict(world.eps.monitor.counters), wall)
+
+
+def run_log(sc: Scenario, ctrl: Controller, world: World, trace: _Trace, monitor: dict,
+            wall: float) -> RunLog:
+    """The log of a finished run (both loops).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    ctrl : Controller
+        The controller (its kind and report).
+    world : World
+        The world at the end of the run (driver, sensors, traffic, state).
+    trace : _Trace
+        The run's arrays, closed.
+    monitor : dict
+        The safety monitor's counters (:class:`~steerguard.control.guard.MonitorCounters`).
+    wall : float
+        Wall time of the loop [s].
+    """
+    K = trace.t.size - 1
     record = RunRecord(
         scenario=sc, controller=ctrl.kind, report=ctrl.report(),
-        driver=world.driver.report(), monitor=asdict(world.eps.monitor.counters),
+        driver=world.driver.report(), monitor=monitor,
         sensors_dropped=world.sensors.dropped,
         tv_lanes=tuple(int(v) for v in world.traffic.lane), final_lane=world.final_lane(),
         wall_s=wall)

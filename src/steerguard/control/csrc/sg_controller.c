@@ -6,7 +6,9 @@
 #include <string.h>
 
 #include "sg_controller.h"
+#ifndef SG_MONITOR_ONLY
 #include "sg_rti_step.h"
+#endif
 
 static double sg_clip(double x, double lo, double hi) {
   /* min(max(x, lo), hi), as the Python code: NaN-free arguments only */
@@ -14,6 +16,7 @@ static double sg_clip(double x, double lo, double hi) {
   return y > hi ? hi : y;
 }
 
+#ifndef SG_MONITOR_ONLY
 /* Final guard: each move within the rate limit of the one before (13d), then within the
  * torque limits (13c); NaN becomes the previous move. */
 static void sg_guard_moves(double* moves, double u_prev) {
@@ -115,6 +118,8 @@ int sg_ctrl_step(sg_ctrl_t* c, int active, const double* zeta0, double tau_appli
   return sg_ramp(c, moves, u_prev, SG_FALLBACK_RAMP);
 }
 
+#endif /* SG_MONITOR_ONLY */
+
 /* ---- safety monitor ------------------------------------------------------------------ */
 
 void sg_monitor_reset(sg_monitor_t* m) {
@@ -125,15 +130,19 @@ void sg_monitor_reset(sg_monitor_t* m) {
   m->overridden = 0;
   m->quiet = 0;
   m->quiet_since = 0.0;
+  m->steps = m->abs_clips = m->rate_limited = m->window_limited = 0;
+  m->bad_inputs = m->clock_faults = m->overrides = 0;
+  m->override_s = 0.0;
 }
 
 /* Latch the override when the driver opposes beyond the allowance; release it once |tau_d|
  * has stayed below the release torque for the release time. */
 #define SG_NO_TORQUE 1e-6 /* [Nm]: commands below it have no direction */
 
-static void sg_update_override(sg_monitor_t* m, double t, double prev, double req,
-                               double tau_d) {
+static void sg_update_override(sg_monitor_t* m, double t, double elapsed, double prev,
+                               double req, double tau_d) {
   if (m->overridden) {
+    m->override_s += elapsed;
     if (fabs(tau_d) < SG_MON_RELEASE_TORQUE) { /* false for NaN: a dead sensor never releases */
       if (!m->quiet) {
         m->quiet = 1;
@@ -153,6 +162,7 @@ static void sg_update_override(sg_monitor_t* m, double t, double prev, double re
   if (opposes && fabs(tau_d) > SG_MON_OVERRIDE_TORQUE) {
     m->overridden = 1;
     m->quiet = 0;
+    m->overrides++;
   }
 }
 
@@ -161,7 +171,9 @@ double sg_monitor_filter(sg_monitor_t* m, double t, double req, double tau_d, do
   int r_dummy;
   if (reason == 0) reason = &r_dummy;
   double prev = m->out;
+  m->steps++;
   if (!isfinite(t) || (m->started && t <= m->t)) { /* no elapsed time: hold */
+    m->clock_faults++;
     *reason = SG_MON_CLOCK;
     return prev;
   }
@@ -176,7 +188,7 @@ double sg_monitor_filter(sg_monitor_t* m, double t, double req, double tau_d, do
   }
   double elapsed = m->started ? t - m->t : 0.0; /* first call: start from 0 Nm */
   double dt = elapsed < SG_MON_DT_MAX ? elapsed : SG_MON_DT_MAX;
-  sg_update_override(m, t, prev, req, tau_d);
+  sg_update_override(m, t, elapsed, prev, req, tau_d);
 
   int r = -1; /* "not allowed -> zero" first */
   if (!isfinite(req)) r = SG_MON_BAD_REQUEST;
@@ -184,6 +196,7 @@ double sg_monitor_filter(sg_monitor_t* m, double t, double req, double tau_d, do
   else if (!active) r = SG_MON_INACTIVE;
   else if (vx < SG_MON_V_MIN) r = SG_MON_LOW_SPEED;
   else if (m->overridden) r = SG_MON_OVERRIDE;
+  if (r == SG_MON_BAD_REQUEST || r == SG_MON_BAD_SENSOR) m->bad_inputs++;
   int abs_clip = r < 0 && fabs(req) > SG_MON_TAU_MAX;
   double target = r >= 0 ? 0.0 : sg_clip(req, -SG_MON_TAU_MAX, SG_MON_TAU_MAX);
 
@@ -219,6 +232,9 @@ double sg_monitor_filter(sg_monitor_t* m, double t, double req, double tau_d, do
     out = sg_clip(out_rate, w_lo, w_hi);
   }
   out = sg_clip(out, -SG_MON_TAU_MAX, SG_MON_TAU_MAX); /* the last line of defence */
+  m->abs_clips += abs_clip;
+  m->rate_limited += out_rate != target;
+  m->window_limited += out != out_rate;
 
   if (r < 0) {
     if (out != out_rate) r = SG_MON_WINDOW_LIMIT;
@@ -239,12 +255,16 @@ double sg_monitor_filter(sg_monitor_t* m, double t, double req, double tau_d, do
 
 /* ---- sizes, for a caller that allocates the records itself (e.g. through ctypes) ---- */
 
+#ifndef SG_MONITOR_ONLY
 unsigned long sg_ctrl_sizeof(void) { return (unsigned long)sizeof(sg_ctrl_t); }
+#endif
 
 unsigned long sg_monitor_sizeof(void) { return (unsigned long)sizeof(sg_monitor_t); }
 
+#ifndef SG_MONITOR_ONLY
 void sg_dims(int* n, int* m, int* nx) {
   *n = SG_N;
   *m = SG_M;
   *nx = SG_NX;
 }
+#endif

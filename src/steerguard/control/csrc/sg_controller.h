@@ -27,6 +27,7 @@
 extern "C" {
 #endif
 
+#ifndef SG_MONITOR_ONLY /* the simulator's compiled loop builds the monitor alone */
 /* Status of a step (also sg_ctrl_t.status). */
 enum {
   SG_OK = 0,             /* the solve's moves */
@@ -56,6 +57,7 @@ void sg_ctrl_reset(sg_ctrl_t* c);
 int sg_ctrl_step(sg_ctrl_t* c, int active, const double* zeta0, double tau_applied,
                  const double* kappa, const double* ey_min, const double* ey_max,
                  double* moves);
+#endif
 
 /* Monitor reasons, by priority (as steerguard.control.guard.MonitorOutput.reason). */
 enum {
@@ -78,6 +80,9 @@ typedef struct {
   int overridden;          /* the driver override is latched */
   int quiet;               /* |tau_d| < release_torque since quiet_since */
   double quiet_since;      /* [s] */
+  /* Totals since reset, as steerguard.control.guard.MonitorCounters [-] (override_s [s]) */
+  long steps, abs_clips, rate_limited, window_limited, bad_inputs, clock_faults, overrides;
+  double override_s;
 } sg_monitor_t;
 
 /* Start from zero torque, no history, no override. */
@@ -90,9 +95,11 @@ double sg_monitor_filter(sg_monitor_t* m, double t, double req, double tau_d, do
 
 /* sizeof(sg_ctrl_t), sizeof(sg_monitor_t) [bytes]; the horizon N, moves per step M and
  * state size NX the code was generated for. */
+#ifndef SG_MONITOR_ONLY
 unsigned long sg_ctrl_sizeof(void);
-unsigned long sg_monitor_sizeof(void);
 void sg_dims(int* n, int* m, int* nx);
+#endif
+unsigned long sg_monitor_sizeof(void);
 
 #ifdef __cplusplus
 }

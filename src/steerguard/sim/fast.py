@@ -1,0 +1,431 @@
+"""The compiled closed loop: the fine steps of one hold interval in one C call.
+
+Today's loop (:mod:`steerguard.sim.loop` with :class:`~steerguard.sim.world.World`) crosses
+from Python into the plant, the driver, the EPS's safety monitor and the traffic at every
+fine step (100 times per simulated second). Here the EPS (the safety monitor of
+``control/csrc/sg_controller.c``, the C twin of
+:class:`~steerguard.control.guard.SafetyMonitor`, then the motor gain), the paper's
+driver (:class:`~steerguard.sim.driver.Driver`), the plant's RK4 step (the CasADi
+``Function`` of :class:`~steerguard.sim.plant.Plant`, code-generated) and the IDM traffic
+(:class:`~steerguard.sim.traffic.Traffic`) run in C over every interval between two
+solves; Python is left with what must be Python: the controller's ``observe`` (batched
+after each interval, in the same order as today's), its ``step``, the sensors' sample at
+each solve and the log.
+
+The road's curvature is an input of every fine step of the compiled function (here the
+road's constant curvature at every step), not a constant of the code.
+
+The compiled library is built on first use (the system C compiler: ``$CC``, ``cc``,
+``gcc`` or ``clang``) into the cache folder :func:`cache_dir`, under the SHA-256 of its
+sources (the generated plant code, the fixed C and the monitor's limits), so a changed
+model gets a new build; two processes building at once each write a temporary file and
+rename it. :func:`unsupported` decides which scenarios the compiled loop runs; for the
+rest, and without a compiler, :func:`~steerguard.sim.loop.simulate` runs today's loop and
+says why, once per reason (a ``RuntimeWarning``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+import warnings
+from dataclasses import asdict, fields
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..control.base import Controller
+from ..control.guard import MonitorCounters, MonitorParams
+from ..record.log import RunLog
+from ..scenario.schema import Scenario
+from ..state import NX, STATE_FIELDS, X
+
+__all__ = ["unsupported", "cache_dir", "compiled_library", "simulate_compiled",
+           "FastLoopError", "note_fallback"]
+
+_P_NAMES = ("DT", "GAIN", "LANE_WIDTH", "WIDTH", "LENGTH",
+            "THETA_FF", "AMPLITUDE", "G", "W2", "ZW2", "SIGN", "START", "DURATION",
+            "THRESHOLD", "REACTION_TIME", "BLEND_TIME", "LAG_A", "THR_EY", "THR_RATE",
+            "LANE_CHANGE", "YIELDS",
+            "ARM_K", "ARM_B", "ARM_J", "ARM_COMP",
+            "IDM_A", "IDM_B", "IDM_D0", "IDM_T", "IDM_DELTA", "IDM_BMAX")
+"""The compiled loop's parameters, in the order of its parameter vector (``SGF_P_*``)."""
+_P = {n: i for i, n in enumerate(_P_NAMES)}
+
+_MONITOR_OPTIONS = ("fade_inactive", "frame_period", "quantum", "rt_latch", "driver_factor",
+                    "driver_allowance", "motor_max_error")
+"""Monitor options the C monitor does not implement (it has the paper profile's rules;
+its limits may be changed)."""
+
+_CFLAGS = ("-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-ffp-contract=off", "-fPIC",
+           "-shared")
+"""No floating-point contraction: the C evaluates every operation as Python and CasADi's
+virtual machine do, so both paths agree to the last bit where the libraries do."""
+
+_REPORT = NX + 11
+
+
+class FastLoopError(RuntimeError):
+    """The compiled loop could not be built or loaded (the compiler's message)."""
+
+
+_NOTED: set[str] = set()
+_NOTE_LOCK = threading.Lock()
+
+
+def note_fallback(reason: str) -> None:
+    """Say once per process and reason why a run takes today's loop (a RuntimeWarning).
+
+    Parameters
+    ----------
+    reason : str
+        Why the compiled loop does not run it (one line).
+    """
+    with _NOTE_LOCK:
+        if reason in _NOTED:
+            return
+        _NOTED.add(reason)
+    warnings.warn(f"steerguard: the compiled closed loop does not run this: {reason}; "
+                  "running the reference loop", RuntimeWarning, stacklevel=3)
+
+
+def unsupported(scenario: Scenario, traffic=None) -> str | None:
+    """Why the compiled loop cannot run ``scenario`` (one line), or None if it can.
+
+    It runs the paper's driver without perception delay, co-contraction or resistance, our
+    IDM traffic, a monitor profile without the production options (frames, quantisation,
+    latched reference, driver or motor limits, ``fade_inactive`` off) and no fault of the
+    measurement path (``eps_gain`` and solver failures are fine).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    traffic : callable, optional
+        The traffic factory given to :func:`~steerguard.sim.loop.simulate` (None: ours).
+    """
+    sc = scenario
+    dp, f = sc.driver, sc.faults
+    if traffic is not None:
+        return "external traffic (only the built-in IDM traffic is compiled)"
+    if sc.robot is not None:
+        return "the steering robot drives"
+    if dp.model != "paper":
+        return f"driver.model = {dp.model!r} (only the paper's driver is compiled)"
+    if dp.lk_delay > 0.0:
+        return "driver.lk_delay > 0 (no perception delay in the compiled driver)"
+    if dp.cocontraction > 0.0:
+        return "driver.cocontraction > 0 (no co-contraction in the compiled driver)"
+    if dp.resist_torque > 0.0:
+        return "driver.resist_torque > 0 (no resisting driver in the compiled driver)"
+    if f.sensor_faults or f.theta_noise or f.nan_rate:
+        return "sensor faults ([faults])"
+    paper = MonitorParams()
+    extra = [o for o in _MONITOR_OPTIONS if getattr(sc.monitor, o) != getattr(paper, o)]
+    if extra:
+        return f"monitor profile {sc.monitor.profile!r} sets {', '.join(extra)}"
+    if os.environ.get("STEERGUARD_FAST_LOOP", "1") == "0":
+        return "STEERGUARD_FAST_LOOP=0"
+    if find_compiler() is None:
+        return "no C compiler (set CC, or install cc, gcc or clang)"
+    return None
+
+
+def find_compiler() -> str | None:
+    """The system C compiler (``$CC``, else ``cc``, ``gcc``, ``clang``), None if none."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def cache_dir() -> Path:
+    """The folder of compiled artefacts: ``$STEERGUARD_CACHE``, else
+    ``$XDG_CACHE_HOME/steerguard``, else ``~/.cache/steerguard``."""
+    env = os.environ.get("STEERGUARD_CACHE")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg else Path.home() / ".cache"
+    return base / "steerguard"
+
+
+def _c(x: float) -> str:
+    return repr(float(x)) if math.isfinite(x) else ("INFINITY" if x > 0 else "-INFINITY")
+
+
+def _sources(plant, monitor: MonitorParams) -> dict[str, str]:
+    """The C sources of the compiled loop for ``plant`` and ``monitor``'s limits."""
+    xin = ca.SX.sym("in", NX + 8)
+    fn = ca.Function("sgf_plant", [xin], [plant._step_fn(xin)])
+    cg = ca.CodeGenerator("sgf_plant.c", {"casadi_int": "long long int"})
+    cg.add(fn)
+    mon = {"SG_MON_TAU_MAX": monitor.tau_max, "SG_MON_RATE_UP": monitor.rate_up,
+           "SG_MON_RATE_DOWN": monitor.rate_down, "SG_MON_WINDOW": monitor.window,
+           "SG_MON_WINDOW_DELTA": monitor.window_delta, "SG_MON_V_MIN": monitor.v_min,
+           "SG_MON_OVERRIDE_TORQUE": monitor.override_torque,
+           "SG_MON_RELEASE_TORQUE": monitor.release_torque,
+           "SG_MON_RELEASE_TIME": monitor.release_time, "SG_MON_DT_MAX": monitor.dt_max}
+    lines = ["/* Written by steerguard.sim.fast: the parameters of this build. */",
+             "#ifndef SGF_CONFIG_H", "#define SGF_CONFIG_H"]
+    lines += [f"#define {k} {_c(v)}" for k, v in mon.items()]
+    lines += [f"#define SGF_P_{n} {i}" for i, n in enumerate(_P_NAMES)]
+    lines += [f"#define SGF_NP {len(_P_NAMES)}",
+              f"#define SGF_SZ_IW {max(1, fn.sz_iw())}", f"#define SGF_SZ_W {max(1, fn.sz_w())}",
+              "#endif", ""]
+    own = resources.files("steerguard.sim") / "csrc"
+    ctl = resources.files("steerguard.control") / "csrc"
+    return {"sgf_plant.c": cg.dump(), "sg_config.h": "\n".join(lines),
+            "sgf_loop.c": (own / "sgf_loop.c").read_text(),
+            "sg_controller.c": (ctl / "sg_controller.c").read_text(),
+            "sg_controller.h": (ctl / "sg_controller.h").read_text()}
+
+
+_LIBS: dict[str, ctypes.CDLL] = {}
+_LIBS_LOCK = threading.Lock()
+
+
+def compiled_library(plant, monitor: MonitorParams, cc: str | None = None) -> ctypes.CDLL:
+    """The compiled loop for ``plant`` and ``monitor``, built into :func:`cache_dir` on
+    first use (keyed by the SHA-256 of its sources and compiler) and loaded once per
+    process.
+
+    Parameters
+    ----------
+    plant : Plant
+        The simulated car (its RK4 step is code-generated).
+    monitor : MonitorParams
+        The monitor's limits (compiled in).
+    cc : str, optional
+        C compiler; default :func:`find_compiler`.
+
+    Raises
+    ------
+    FastLoopError
+        When no compiler is found or it fails.
+    """
+    cc = cc or find_compiler()
+    if cc is None:
+        raise FastLoopError("no C compiler (set CC, or install cc, gcc or clang)")
+    src = _sources(plant, monitor)
+    h = hashlib.sha256()
+    for name in sorted(src):
+        h.update(name.encode() + b"\0" + src[name].encode() + b"\0")
+    h.update(" ".join((cc, *_CFLAGS)).encode())
+    key = h.hexdigest()[:20]
+    with _LIBS_LOCK:
+        if key in _LIBS:
+            return _LIBS[key]
+        folder = cache_dir() / "fastloop"
+        lib_path = folder / f"sgf-{key}.so"
+        if not lib_path.is_file():
+            _build(folder, lib_path, src, cc)
+        lib = ctypes.CDLL(str(lib_path))
+        _declare(lib)
+        _LIBS[key] = lib
+        return lib
+
+
+def _build(folder: Path, lib_path: Path, src: dict[str, str], cc: str) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="build-", dir=folder))
+    try:
+        for name, text in src.items():
+            (work / name).write_text(text)
+        tmp = work / "out.so"
+        proc = subprocess.run([cc, *_CFLAGS, "-I.", "-o", tmp.name, "sgf_loop.c",
+                               "sgf_plant.c", "-lm"], cwd=work, capture_output=True,
+                              text=True)
+        if proc.returncode != 0:
+            raise FastLoopError(f"{cc} failed building the compiled loop: "
+                                f"{proc.stderr.strip()[-2000:]}")
+        os.replace(tmp, lib_path)  # atomic: a concurrent build wrote the same bytes
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    vp, dp = ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)
+    lib.sgf_new.restype = vp
+    lib.sgf_new.argtypes = [dp, ctypes.c_int, ctypes.POINTER(ctypes.c_int),
+                            ctypes.POINTER(ctypes.c_ubyte), dp, dp, dp, dp]
+    lib.sgf_free.argtypes = [vp]
+    lib.sgf_reset.argtypes = [vp]
+    lib.sgf_run.restype = ctypes.c_int
+    lib.sgf_run.argtypes = [vp, ctypes.c_int, ctypes.c_int, dp, dp, dp, dp, dp, dp, dp, dp,
+                            ctypes.POINTER(ctypes.c_ubyte)]
+    lib.sgf_report.argtypes = [vp, dp]
+
+
+def _ptr(a: np.ndarray, ctype=ctypes.c_double):
+    return a.ctypes.data_as(ctypes.POINTER(ctype))
+
+
+def _parameters(world) -> np.ndarray:
+    """The parameter vector of the compiled loop for ``world`` (its driver, arms, road,
+    traffic and EPS)."""
+    sc, drv = world.scenario, world.driver
+    dp = sc.driver
+    arm = drv.relaxed_arm
+    lag = 1.0 if dp.lk_lag <= 0.0 else 1.0 - math.exp(-world.dt / dp.lk_lag)
+    vals = {
+        "DT": world.dt, "GAIN": world.eps.gain, "LANE_WIDTH": sc.road.lane_width,
+        "WIDTH": sc.vehicle.width, "LENGTH": sc.vehicle.length,
+        "THETA_FF": drv.theta_ff, "AMPLITUDE": drv.amplitude, "G": drv._g, "W2": drv._w2,
+        "ZW2": drv._2zw, "SIGN": dp.sign, "START": dp.start, "DURATION": dp.duration,
+        "THRESHOLD": dp.threshold, "REACTION_TIME": dp.reaction_time,
+        "BLEND_TIME": dp.blend_time, "LAG_A": lag, "THR_EY": dp.lk_threshold_ey,
+        "THR_RATE": dp.lk_threshold_rate,
+        "LANE_CHANGE": float(dp.maneuver == "lane-change"),
+        "YIELDS": float(dp.behaviour == "compliant" and dp.resist_torque == 0.0),
+        "ARM_K": arm.k, "ARM_B": arm.b, "ARM_J": arm.J, "ARM_COMP": arm.comp,
+        "IDM_A": sc.idm.a, "IDM_B": sc.idm.b, "IDM_D0": sc.idm.d0, "IDM_T": sc.idm.T,
+        "IDM_DELTA": sc.idm.delta, "IDM_BMAX": sc.idm.b_max,
+    }
+    return np.array([float(vals[n]) for n in _P_NAMES])
+
+
+class _Compiled:
+    """One world's state in the compiled loop (an opaque C record)."""
+
+    def __init__(self, lib: ctypes.CDLL, world) -> None:
+        tr = world.traffic
+        self._lib = lib
+        self._keep = (_parameters(world), np.ascontiguousarray(tr.lane, dtype=np.intc),
+                      np.ascontiguousarray(tr.reacts, dtype=np.ubyte),
+                      np.ascontiguousarray(tr.v_des, dtype=float),
+                      np.ascontiguousarray(tr._s0, dtype=float),
+                      np.ascontiguousarray(tr._v0, dtype=float),
+                      np.ascontiguousarray(world.x, dtype=float))
+        P, lane, reacts, v_des, s0, v0, x0 = self._keep
+        self.ptr = lib.sgf_new(_ptr(P), tr.n, _ptr(lane, ctypes.c_int),
+                               _ptr(reacts, ctypes.c_ubyte), _ptr(v_des), _ptr(s0), _ptr(v0),
+                               _ptr(x0))
+        if not self.ptr:
+            raise MemoryError("the compiled loop could not allocate its state")
+
+    def report(self) -> np.ndarray:
+        out = np.empty(_REPORT)
+        self._lib.sgf_report(self.ptr, _ptr(out))
+        return out
+
+    def close(self) -> None:
+        if self.ptr:
+            self._lib.sgf_free(self.ptr)
+            self.ptr = None
+
+
+def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int,
+                      per_solve: int) -> RunLog:
+    """The closed loop of :func:`~steerguard.sim.loop.simulate` with the fine steps in C.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (:func:`unsupported` gave None for it).
+    ctrl : Controller
+        The controller, already reset.
+    world : World
+        The scenario's world, reset (its parts give the parameters and the sensors).
+    trace : steerguard.sim.loop._Trace
+        The run's arrays, filled here.
+    K : int
+        Fine steps of the run [-].
+    per_solve : int
+        Fine steps between solves [-].
+
+    Returns
+    -------
+    RunLog
+        The log :func:`~steerguard.sim.loop.simulate` returns, equal to today's loop's.
+
+    Raises
+    ------
+    FastLoopError
+        If the library cannot be built.
+    SimulationError
+        If the state becomes non-finite or diverges.
+    """
+    from .loop import SimulationError, _gc_paused, run_log
+
+    sc, dt = scenario, world.dt
+    lib = compiled_library(world.plant, sc.monitor)
+    run = _Compiled(lib, world)
+    fn, ptr = lib.sgf_run, run.ptr
+    x_tr, tvs, tvv = trace.x, trace.tv_s, trace.tv_v
+    tauc, taucmd, taud = trace.tau_c, trace.tau_cmd, trace.tau_d
+    ovr = trace.override.view(np.ubyte)
+    ptrs = (_ptr(x_tr), _ptr(tvs), _ptr(tvv), _ptr(tauc), _ptr(taucmd), _ptr(taud),
+            _ptr(ovr, ctypes.c_ubyte))
+    kappa = np.full(per_solve, world.kappa)  # the curvature at each fine step [1/m]
+    kappa_p = _ptr(kappa)
+    seg = np.zeros(per_solve)
+    seg_p = _ptr(seg)
+    observe, sensors, lanes = ctrl.observe, world.sensors, world.traffic.lane
+    x_tr[0] = world.x
+    tvs[0], tvv[0] = world.traffic.s, world.traffic.v
+    tau_last = tau_d_meas = 0.0
+    t_all = trace.t
+    wall0 = time.perf_counter()
+    try:
+        with _gc_paused():
+            k = 0
+            while k < K:
+                t = float(t_all[k])
+                xk = x_tr[k]
+                observe(t, float(xk[X.THETA]), float(xk[X.THETA_DOT]), tau_last, tau_d_meas,
+                        float(xk[X.VX]))
+                sensors.record(t, xk, world.kappa, tau_d_meas, tvs[k], tvv[k], lanes)
+                cmd = ctrl.step(sensors.observe(t, tau_last))
+                moves = np.asarray(cmd.moves, dtype=float).ravel()
+                if moves.size == 0:
+                    moves = np.zeros(1)
+                per_move = max(1, int(round(cmd.dt / dt)))
+                trace.plan(t, cmd.info)
+                n = min(per_solve, K - k)
+                seg[:n] = moves[np.minimum(np.arange(n) // per_move, moves.size - 1)]
+                bad = fn(ptr, k, n, seg_p, kappa_p, *ptrs)
+                if bad >= 0:
+                    x = run.report()[:NX]
+                    i = int(np.argmax(~np.isfinite(x) | (np.abs(np.nan_to_num(
+                        x, nan=np.inf)) > 1.0e6)))
+                    raise SimulationError(
+                        f"{sc.source or sc.name}: the simulation diverged at t = "
+                        f"{float(t_all[k + bad]) + dt:.4g} s ({STATE_FIELDS[i].name} = "
+                        f"{x[i]:.3g}): the plant step or the parameters are outside what "
+                        "the model holds")
+                # The controller's EPS measurements of the interval's other steps, in order.
+                rows = x_tr[k + 1:k + n, (X.THETA, X.THETA_DOT, X.VX)].tolist()
+                cmds = taucmd[k:k + n - 1].tolist()
+                drvs = taud[k:k + n - 1].tolist()
+                tt = t_all[k + 1:k + n].tolist()
+                for j in range(n - 1):
+                    th, thd, vx = rows[j]
+                    observe(tt[j], th, thd, cmds[j], drvs[j], vx)
+                tau_last, tau_d_meas = float(taucmd[k + n - 1]), float(taud[k + n - 1])
+                k += n
+        wall = time.perf_counter() - wall0
+        rep = run.report()
+    finally:
+        run.close()
+    for a in (trace.tau_c, trace.tau_cmd, trace.tau_d, trace.override):
+        a[K] = a[K - 1] if K else 0
+    drv = world.driver
+    felt, yld = rep[NX], rep[NX + 1]
+    drv.t_felt = None if math.isnan(felt) else float(felt)
+    drv.t_yield = None if math.isnan(yld) else float(yld)
+    drv.target_lane = int(rep[NX + 2])
+    names = [f.name for f in fields(MonitorCounters)]
+    counters = {nm: (float(v) if nm == "override_s" else int(v))
+                for nm, v in zip(names, rep[NX + 3:NX + 11], strict=True)}
+    world.x = x_tr[K].copy()
+    return run_log(sc, ctrl, world, trace, asdict(MonitorCounters(**counters)), wall)
