@@ -8,11 +8,13 @@ constant speed, each TV by the IDM (docs/equations.md section 9).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..models.idm import idm_accel, preceding
+from ..models.idm import predict as idm_predict
 from ..params import IDMParams, RoadParams, SafetyParams, VehicleParams
 from ..road import has_lane, lane_of
 from ..state import TargetObservation
@@ -108,6 +110,13 @@ def predict_targets(
     v = np.zeros((n, N + 1))
     if n == 0:
         return s, v
+    with_ev = ev_s is not None and ev_v is not None and ev_lane is not None
+    if all(math.isfinite(t.s) and math.isfinite(t.v) for t in targets) and (
+            not with_ev or (math.isfinite(ev_s) and math.isfinite(ev_v))):
+        # The same arithmetic on Python floats (the same bits), ten times faster.
+        return idm_predict([t.s for t in targets], [max(t.v, 0.0) for t in targets],
+                           [t.lane for t in targets], N, Ts, idm, length,
+                           (ev_s, ev_v, ev_lane) if with_ev else None)
     s[:, 0] = [t.s for t in targets]
     v[:, 0] = [max(t.v, 0.0) for t in targets]
     v_des = np.maximum(v[:, 0], 0.1)

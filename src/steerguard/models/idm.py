@@ -7,11 +7,13 @@ never inside the OCP (the bounds are fixed during one solve, docs/equations.md s
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..params import IDMParams
 
-__all__ = ["idm_accel", "desired_gap", "equilibrium_gap", "preceding"]
+__all__ = ["idm_accel", "desired_gap", "equilibrium_gap", "preceding", "predict"]
 
 
 def desired_gap(v, v_lead, p: IDMParams):
@@ -124,3 +126,81 @@ def preceding(s: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
         lead[a] = b
         gap[a] = s[b] - s[a] - length
     return lead, gap
+
+
+def predict(s0, v0, lanes, N: int, Ts: float, p: IDMParams, length: float,
+            ev: tuple[float, float, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Predict vehicles over ``N`` steps of ``Ts`` [s] by the IDM (8a) with forward Euler,
+    each following the next vehicle ahead in its lane and keeping its current speed as
+    desired speed (the prediction of :func:`steerguard.control.constraints.predict_targets`).
+
+    Scalar arithmetic on Python floats: for the few vehicles of a scene this is about ten
+    times faster than NumPy on arrays of one or two elements, and it gives the same bits
+    (the same IEEE operations in the same order; a square is a product as in NumPy).
+
+    Parameters
+    ----------
+    s0 : sequence of float
+        Arc lengths at the start [m] (finite).
+    v0 : sequence of float
+        Speeds at the start [m/s], at least 0 (finite).
+    lanes : sequence of int
+        Lane of each vehicle [-].
+    N : int
+        Steps [-].
+    Ts : float
+        Step [s].
+    p : IDMParams
+        IDM parameters (a, b [m/s^2], d0 [m], T [s], delta [-], b_max [m/s^2]).
+    length : float
+        Car length [m], for the bumper gaps.
+    ev : (float, float, int), optional
+        The EV's arc length [m], its constant speed [m/s] and lane: then it leads the
+        vehicles behind it in that lane, placed after vehicles at the same arc length.
+
+    Returns
+    -------
+    s, v : ndarray
+        Arc lengths [m] and speeds [m/s], shape ``(n, N + 1)``.
+    """
+    n = len(s0)
+    s = [float(x) for x in s0]
+    v = [float(x) for x in v0]
+    lanes = [int(x) for x in lanes]
+    v_des = [x if x > 0.1 else 0.1 for x in v]  # np.maximum(v, 0.1)
+    S, V = [s], [v]
+    sab = 2.0 * math.sqrt(p.a * p.b)
+    order = sorted(set(lanes))
+    groups = [[j for j in range(n) if lanes[j] == ln] for ln in order]
+    for i in range(N):
+        acc = [0.0] * n
+        for ln, idx in zip(order, groups, strict=True):
+            pos = [s[j] for j in idx]
+            spd = [v[j] for j in idx]
+            if ev is not None and ln == ev[2]:
+                pos.append(ev[0] + i * Ts * ev[1])
+                spd.append(ev[1])
+            m = len(pos)
+            for k, j in enumerate(idx):
+                lead = -1  # the next one in a stable sort on pos (preceding)
+                for q in range(m):
+                    if q == k or not (pos[q] > pos[k] or (pos[q] == pos[k] and q > k)):
+                        continue
+                    if lead < 0 or pos[q] < pos[lead] or (pos[q] == pos[lead] and q < lead):
+                        lead = q
+                vj = v[j]
+                free = 1.0 - ((vj if vj > 0.0 else 0.0) / v_des[j]) ** p.delta  # (8a)
+                if lead < 0:
+                    a = p.a * free
+                else:
+                    gap = pos[lead] - pos[k] - length
+                    d = p.T * vj + vj * (vj - spd[lead]) / sab
+                    d_star = p.d0 + (d if d > 0.0 else 0.0)  # (8b)
+                    r = d_star / (gap if gap > 1e-3 else 1e-3)
+                    a = p.a * (free - r * r)  # (8a)
+                acc[j] = a if a > -p.b_max else -p.b_max
+        s = [s[j] + Ts * v[j] for j in range(n)]
+        v = [max(v[j] + Ts * acc[j], 0.0) for j in range(n)]
+        S.append(s)
+        V.append(v)
+    return np.array(S).T.reshape(n, N + 1), np.array(V).T.reshape(n, N + 1)

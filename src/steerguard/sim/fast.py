@@ -191,6 +191,7 @@ def _sources(plant, monitor: MonitorParams) -> dict[str, str]:
 
 
 _LIBS: dict[str, ctypes.CDLL] = {}
+_BY_PLANT: dict[tuple, ctypes.CDLL] = {}  # (plant, monitor, compiler): the plant kept alive
 _LIBS_LOCK = threading.Lock()
 
 
@@ -216,6 +217,9 @@ def compiled_library(plant, monitor: MonitorParams, cc: str | None = None) -> ct
     cc = cc or find_compiler()
     if cc is None:
         raise FastLoopError("no C compiler (set CC, or install cc, gcc or clang)")
+    known = _BY_PLANT.get((plant, monitor, cc))
+    if known is not None:  # this process has it: no code generation, no hashing
+        return known
     src = _sources(plant, monitor)
     h = hashlib.sha256()
     for name in sorted(src):
@@ -224,6 +228,7 @@ def compiled_library(plant, monitor: MonitorParams, cc: str | None = None) -> ct
     key = h.hexdigest()[:20]
     with _LIBS_LOCK:
         if key in _LIBS:
+            _BY_PLANT[plant, monitor, cc] = _LIBS[key]
             return _LIBS[key]
         folder = cache_dir() / "fastloop"
         lib_path = folder / f"sgf-{key}.so"
@@ -231,7 +236,7 @@ def compiled_library(plant, monitor: MonitorParams, cc: str | None = None) -> ct
             _build(folder, lib_path, src, cc)
         lib = ctypes.CDLL(str(lib_path))
         _declare(lib)
-        _LIBS[key] = lib
+        _LIBS[key] = _BY_PLANT[plant, monitor, cc] = lib
         return lib
 
 

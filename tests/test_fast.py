@@ -1,0 +1,168 @@
+"""The compiled closed loop (steerguard.sim.fast) gives today's loop's log."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+from steerguard.experiment import build_controller, with_preset
+from steerguard.params import DriverParams, MonitorParams, RoadParams, TargetSpec
+from steerguard.scenario import load_scenario
+from steerguard.sim import fast
+from steerguard.sim.loop import simulate
+
+pytestmark = pytest.mark.skipif(fast.find_compiler() is None,
+                                reason="the compiled loop needs a C compiler (cc, gcc, clang)")
+
+_ARRAYS = ("t", "x", "tau_c", "tau_cmd", "tau_d", "override", "tv_s", "tv_v", "tv_ey", "delta",
+           "plan_t", "plan_u", "plan_x", "plan_ey_min", "plan_ey_max")
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("STEERGUARD_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+def _both(sc, kind: str | None = "rti"):
+    """The logs of the reference loop and of the compiled loop (a fresh controller each)."""
+    if kind is not None:
+        sc, kind = with_preset(sc, kind)
+    ref = simulate(sc, None if kind is None else build_controller(sc, kind), fast=False)
+    new = simulate(sc, None if kind is None else build_controller(sc, kind), fast=True)
+    return ref, new
+
+
+def _assert_same(ref, new, tol: float = 1e-9) -> None:
+    for name in _ARRAYS:
+        a, b = getattr(ref, name, None), getattr(new, name, None)
+        assert (a is None) == (b is None), name
+        if a is None:
+            continue
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        assert a.shape == b.shape, name
+        assert np.array_equal(np.isnan(a), np.isnan(b)), name
+        if a.size:
+            err = np.nanmax(np.abs(a - b)) if np.isfinite(a).any() else 0.0
+            assert err <= tol, f"{name}: {err}"
+    assert ref.solve_status == new.solve_status
+    assert ref.solve_validation == new.solve_validation
+    r, n = ref.record, new.record
+    assert r.monitor == n.monitor
+    assert r.driver == n.driver
+    assert (r.final_lane, r.tv_lanes, r.sensors_dropped) == (n.final_lane, n.tv_lanes,
+                                                            n.sensors_dropped)
+    assert r.report == n.report
+    assert r.controller == n.controller
+
+
+def _paper(**changes):
+    return dataclasses.replace(load_scenario("paper"), **changes)
+
+
+def test_paper_case_rti_gives_the_same_log():
+    """The paper case with rti: every array within 1e-9 (in fact bit for bit)."""
+    ref, new = _both(_paper())
+    _assert_same(ref, new)
+    assert np.array_equal(ref.x, new.x) and np.array_equal(ref.tau_cmd, new.tau_cmd)
+    assert ref.record.monitor["rate_limited"] > 0  # the monitor acted
+    assert ref.record.driver.yield_s is not None  # and the driver yielded
+
+
+def test_without_controller_gives_the_same_log():
+    """No assistance: the unassisted twin of a sweep case."""
+    _assert_same(*_both(_paper(), None))
+
+
+def test_rti_intent_observes_the_same_measurements():
+    """rti-intent estimates from the EPS measurements of every fine step (observe)."""
+    ref, new = _both(_paper(), "rti-intent")
+    _assert_same(ref, new)
+
+
+def test_several_tvs_on_a_curved_road():
+    """Five TVs in three lanes (followers, a tie, a non-reacting one), constant curvature."""
+    tvs = (TargetSpec(lane=1, gap=-48.2, speed=20.0, desired_speed=20.0),
+           TargetSpec(lane=1, gap=-70.0, speed=22.0, desired_speed=24.0),
+           TargetSpec(lane=1, gap=30.0, speed=9.0, desired_speed=12.0, reacts=False),
+           TargetSpec(lane=0, gap=25.0, speed=10.0, desired_speed=10.0),
+           TargetSpec(lane=-1, gap=-10.0, speed=12.0, desired_speed=14.0))
+    sc = _paper(targets=tvs, road=RoadParams(lane_width=3.4, lanes_left=1, lanes_right=1,
+                                             curvature=0.004))
+    _assert_same(*_both(sc))
+
+
+def test_stiff_driver_lag_thresholds_and_a_weak_eps():
+    """A stiff driver with a perception lag and dead bands; the motor at 80 %."""
+    drv = dataclasses.replace(load_scenario("paper").driver, behaviour="stiff", lk_lag=0.1,
+                              lk_threshold_ey=0.02, lk_threshold_rate=0.02)
+    sc = _paper(driver=drv)
+    sc = dataclasses.replace(sc, faults=dataclasses.replace(sc.faults, eps_gain=0.8))
+    _assert_same(*_both(sc))
+
+
+def test_keep_lane_and_tight_monitor_limits():
+    """Lane keeping; a monitor with tight limits (absolute, rate and window acting)."""
+    mon = dataclasses.replace(MonitorParams(), tau_max=1.0, rate_up=20.0, window_delta=0.3)
+    ref, new = _both(_paper(monitor=mon))
+    _assert_same(ref, new)
+    counters = ref.record.monitor
+    assert counters["abs_clips"] > 0 and counters["window_limited"] > 0
+    _assert_same(*_both(_paper(driver=DriverParams(), duration=4.0)))
+
+
+def test_what_is_not_compiled_says_why():
+    """unsupported() names the reason; simulate falls back and says so once."""
+    sc = _paper()
+    assert fast.unsupported(sc) is None
+    two = dataclasses.replace(sc, driver=dataclasses.replace(sc.driver, model="two-point"))
+    assert "two-point" in fast.unsupported(two)
+    faulty = dataclasses.replace(sc, faults=dataclasses.replace(sc.faults, delay=0.05))
+    assert "sensor faults" in fast.unsupported(faulty)
+    mqb = _paper(monitor=dataclasses.replace(MonitorParams(), frame_period=0.02))
+    assert "frame_period" in fast.unsupported(mqb)
+    assert "external traffic" in fast.unsupported(sc, traffic=lambda s, s0: None)
+    with pytest.raises(ValueError, match="frame_period"):
+        simulate(mqb, fast=True)
+    short = dataclasses.replace(mqb, duration=1.0)
+    fast._NOTED.clear()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        simulate(short)
+        simulate(short)
+    said = [w for w in seen if "compiled closed loop" in str(w.message)]
+    assert len(said) == 1 and "frame_period" in str(said[0].message)
+
+
+def test_without_a_compiler_the_reference_loop_runs(monkeypatch):
+    """No compiler: today's loop, the same log, and one warning naming why."""
+    sc = _paper(duration=3.0)
+    ref = simulate(sc, build_controller(sc, "rti"), fast=False)
+    monkeypatch.setattr(fast, "find_compiler", lambda: None)
+    fast._NOTED.clear()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        log = simulate(sc, build_controller(sc, "rti"))
+    assert any("no C compiler" in str(w.message) for w in seen)
+    _assert_same(ref, log, tol=0.0)
+
+
+def test_cache_is_keyed_by_the_model(tmp_path, monkeypatch):
+    """Built once into STEERGUARD_CACHE; another model gets its own build."""
+    monkeypatch.setenv("STEERGUARD_CACHE", str(tmp_path))
+    fast._BY_PLANT.clear()
+    fast._LIBS.clear()
+    sc = _paper(duration=0.5)
+    simulate(sc, fast=True)
+    built = sorted((tmp_path / "fastloop").glob("*.so"))
+    assert len(built) == 1
+    fast._BY_PLANT.clear()
+    fast._LIBS.clear()
+    simulate(sc, fast=True)  # found in the cache: no new build
+    assert sorted((tmp_path / "fastloop").glob("*.so")) == built
+    heavy = _paper(duration=0.5, vehicle=dataclasses.replace(sc.vehicle, m=1500.0))
+    simulate(heavy, fast=True)
+    assert len(list((tmp_path / "fastloop").glob("*.so"))) == 2
+    assert not list((tmp_path / "fastloop").glob("build-*"))  # no temporary left over
