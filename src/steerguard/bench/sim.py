@@ -1,14 +1,18 @@
 """Benchmark of the whole closed loop: simulated seconds per wall second for the paper case,
-controller included (``steerguard bench sim``).
+controller and safety monitor included (``steerguard bench sim``), on both loops: the
+compiled one (:mod:`steerguard.sim.fast`) and today's reference loop, in the same run.
 
 The controller is built once (as in a car) and reset before each run; the driver's
-calibration is cached after the first run. The figure is the median over ``repeats`` runs.
+calibration is cached after the first run. The runs of the two loops alternate, so that
+both see the same load of the machine; each figure is the median over ``repeats`` runs,
+and their ratio is the speed-up of the compiled loop.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -17,12 +21,13 @@ from pathlib import Path
 
 from ..docfill import CLI_ENTRY, fill_doc
 
-__all__ = ["run", "main", "time_runs"]
+__all__ = ["run", "main", "time_runs", "time_both", "format_table"]
 
 
-def run(scenario: str = "paper", kind: str = "rti", repeats: int = 7,
+def run(scenario: str = "paper", kind: str = "rti", repeats: int = 21,
         json_path: str | None = None) -> dict:
-    """Time ``repeats`` closed-loop runs of ``scenario`` with controller ``kind``.
+    """Time ``repeats`` closed-loop runs of ``scenario`` with controller ``kind`` on each
+    loop, alternating.
 
     Parameters
     ----------
@@ -31,32 +36,47 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 7,
     kind : str, optional
         Controller kind (``"rti"``, ``"exact"``, ``"none"``).
     repeats : int, optional
-        Timed runs after one untimed warm-up run [-].
+        Timed runs per loop after one untimed warm-up run of each [-].
     json_path : str, optional
         If given, also write the result there as JSON.
 
     Returns
     -------
     dict
-        ``realtime_factor`` (median simulated s per wall s) [-], ``wall_s_median`` [s],
-        ``wall_s`` (every run) [s], ``sim_s`` [s], ``scenario``, ``controller``,
-        ``repeats``, ``python``, ``machine``.
+        ``realtime_factor`` (the compiled loop's median simulated s per wall s) [-],
+        ``wall_s_median`` [s] and ``wall_s`` (every run) [s] of the compiled loop,
+        ``reference_realtime_factor`` [-], ``reference_wall_s_median`` [s] and
+        ``reference_wall_s`` [s] of today's loop, ``speedup`` (reference median / compiled
+        median) [-], ``fast_loop`` (None, or why the compiled loop did not run),
+        ``sim_s`` [s], ``scenario``, ``controller``, ``repeats``, ``load_avg`` (1-minute
+        load average at the start and the end) [-], ``cpus``, ``python``, ``machine``.
     """
     from ..scenario import load_scenario
+    from ..sim.fast import unsupported
 
     sc = load_scenario(scenario)
-    walls = time_runs(sc, kind, repeats)
-    med = statistics.median(walls)
+    load0 = _load()
+    walls, refs = time_both(sc, kind, repeats)
+    med, ref = statistics.median(walls), statistics.median(refs)
     out = {
         "realtime_factor": sc.duration / med,
         "wall_s_median": med,
         "wall_s": walls,
+        "reference_realtime_factor": sc.duration / ref,
+        "reference_wall_s_median": ref,
+        "reference_wall_s": refs,
+        "speedup": ref / med,
+        "fast_loop": unsupported(sc),
         "sim_s": sc.duration,
         "scenario": sc.name,
         "controller": kind,
         "repeats": len(walls),
+        "load_avg": [load0, _load()],
+        "cpus": os.cpu_count(),
         "python": platform.python_version(),
         "machine": platform.machine(),
+        "target_realtime_factor": 500.0,
+        "target_speedup": 3.0,
     }
     if json_path:
         p = Path(json_path)
@@ -67,7 +87,14 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 7,
     return out
 
 
-def time_runs(sc, kind: str, repeats: int) -> list[float]:
+def _load() -> float | None:
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return None
+
+
+def time_runs(sc, kind: str, repeats: int, fast: bool | None = None) -> list[float]:
     """Wall times [s] of ``repeats`` closed-loop runs of the scenario ``sc`` with one
     controller of ``kind``, built once and reset per run, after one untimed run.
 
@@ -79,18 +106,54 @@ def time_runs(sc, kind: str, repeats: int) -> list[float]:
         Controller kind.
     repeats : int
         Timed runs [-].
+    fast : bool, optional
+        The loop (:func:`~steerguard.sim.loop.simulate`'s ``fast``): None, the compiled
+        one where it runs the scenario; False, today's.
     """
     from ..experiment import build_controller
     from ..sim.loop import simulate
 
     ctrl = build_controller(sc, kind)
-    simulate(sc, ctrl)  # warm-up: calibration cache, first-call costs
+    simulate(sc, ctrl, fast=fast)  # warm-up: calibration cache, first-call costs
     walls = []
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        simulate(sc, ctrl)
+        simulate(sc, ctrl, fast=fast)
         walls.append(time.perf_counter() - t0)
     return walls
+
+
+def time_both(sc, kind: str, repeats: int) -> tuple[list[float], list[float]]:
+    """Wall times [s] of ``repeats`` runs on the compiled loop and on today's, alternating
+    (one controller of ``kind`` for both, reset per run, after one untimed run of each).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    kind : str
+        Controller kind.
+    repeats : int
+        Timed runs per loop [-].
+
+    Returns
+    -------
+    (compiled, reference) : tuple of list of float
+        Wall times [s].
+    """
+    from ..experiment import build_controller
+    from ..sim.loop import simulate
+
+    ctrl = build_controller(sc, kind)
+    simulate(sc, ctrl)  # warm-up: calibration cache, the compiled library, first calls
+    simulate(sc, ctrl, fast=False)
+    walls: dict[bool, list[float]] = {True: [], False: []}
+    for i in range(max(1, repeats)):
+        for compiled in ((True, False) if i % 2 == 0 else (False, True)):
+            t0 = time.perf_counter()
+            simulate(sc, ctrl, fast=None if compiled else False)
+            walls[compiled].append(time.perf_counter() - t0)
+    return walls[True], walls[False]
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -99,7 +162,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--scenario", default="paper", help="scenario name or file (default paper)")
     ap.add_argument("--controller", default="rti", choices=("rti", "exact", "none"),
                     help="controller kind (default rti)")
-    ap.add_argument("--repeats", type=int, default=7, help="timed runs (default 7)")
+    ap.add_argument("--repeats", type=int, default=21,
+                    help="timed runs per loop (default 21)")
 
 
 @fill_doc(cli_entry=CLI_ENTRY)
@@ -112,7 +176,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_arguments(ap)
     args = ap.parse_args(argv)
     res = run(args.scenario, args.controller, args.repeats, args.json)
-    print(f"{res['scenario']} ({res['controller']}): {res['sim_s']:.1f} s simulated in "
-          f"{res['wall_s_median'] * 1e3:.1f} ms (median of {res['repeats']}): "
-          f"realtime_factor {res['realtime_factor']:.0f}")
+    print(format_table(res))
+    print(json.dumps(res))
     return 0
+
+
+def format_table(res: dict) -> str:
+    """The result of :func:`run` as a Markdown table.
+
+    Parameters
+    ----------
+    res : dict
+        What :func:`run` returned.
+    """
+    n, sim = res["repeats"], res["sim_s"]
+    fast = "compiled" if res["fast_loop"] is None else f"reference ({res['fast_loop']})"
+    return (f"{res['scenario']} ({res['controller']}), {sim:.1f} s simulated, medians of {n} "
+            f"runs each, alternating; load average {res['load_avg'][0]} -> "
+            f"{res['load_avg'][1]} on {res['cpus']} CPUs\n\n"
+            "| loop | wall ms (median) | x real time | target |\n|---|---|---|---|\n"
+            f"| {fast} | {res['wall_s_median'] * 1e3:.1f} | {res['realtime_factor']:.0f} | "
+            ">= 500 |\n"
+            f"| today's (reference) | {res['reference_wall_s_median'] * 1e3:.1f} | "
+            f"{res['reference_realtime_factor']:.0f} | |\n"
+            f"| speed-up | | {res['speedup']:.2f} | >= 3 |")
