@@ -166,3 +166,19 @@ def test_cache_is_keyed_by_the_model(tmp_path, monkeypatch):
     simulate(heavy, fast=True)
     assert len(list((tmp_path / "fastloop").glob("*.so"))) == 2
     assert not list((tmp_path / "fastloop").glob("build-*"))  # no temporary left over
+
+
+def test_compiled_calibration_gives_the_same_amplitude(monkeypatch):
+    """The driver's calibration on the compiled steps: the same amplitude, bit for bit."""
+    from steerguard.sim.driver import calibrate_amplitude
+
+    sc = load_scenario("paper")
+    drv = dataclasses.replace(sc.driver, duration=4.5)
+    road = dataclasses.replace(sc.road, curvature=0.003)
+    got = []
+    for mode in ("1", "0"):
+        monkeypatch.setenv("STEERGUARD_FAST_LOOP", mode)
+        calibrate_amplitude.cache_clear()
+        got.append(calibrate_amplitude(drv, sc.vehicle, sc.steering, sc.plant, road, 12.0))
+    calibrate_amplitude.cache_clear()
+    assert got[0] == got[1]

@@ -76,7 +76,7 @@ from ..registry import load_entry, register_driver_name, register_driver_record
 from ..road import lane_of
 from ..scenario.schema import Scenario, ScenarioError
 from ..state import DriverReport, X
-from .plant import Plant
+from .plant import Plant, shared_plant
 
 __all__ = ["DriverParams", "Driver", "PERCEIVING", "arm_impedance", "arms_for",
            "calibrate_amplitude"]
@@ -502,15 +502,22 @@ def calibrate_amplitude(params: DriverParams, vehicle: VehicleParams, steering: 
     amplitude); cached per set of parameters. On a curved road the car starts in steady
     cornering.
     """
-    pl = Plant(vehicle, steering, plant)
+    pl = shared_plant(vehicle, steering, plant)
     x0, tau_r = pl.steady_state(speed, road.curvature)
     arm = arm_impedance(params, steering, plant)
     theta_ff = x0[X.THETA] + (1.0 - arm.comp) * tau_r / arm.k
     pv = pl.arm_vector(arm, road.curvature)
     n = int(round(params.duration / plant.dt))
     target = params.sign * road.lane_width
+    # The same steps compiled (steerguard.sim.fast; the same bits), where a compiler is.
+    from .fast import lane_change_rollout
+
+    compiled = lane_change_rollout(
+        pl, Driver(params, vehicle, steering, road, speed, theta_ff, 0.0), arm, road, x0, n)
 
     def ey_end(a: float) -> float:
+        if compiled is not None:
+            return compiled(a)
         d = Driver(params, vehicle, steering, road, speed, theta_ff, a)
         x = x0.copy()
         for k in range(n):

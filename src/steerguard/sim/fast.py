@@ -27,6 +27,7 @@ says why, once per reason (a ``RuntimeWarning``).
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import math
 import os
@@ -45,14 +46,16 @@ import numpy as np
 
 from ..control.base import Controller
 from ..control.guard import MonitorCounters, MonitorParams
+from ..params import IDMParams
 from ..record.log import RunLog
 from ..scenario.schema import Scenario
 from ..state import NX, STATE_FIELDS, X
 
 __all__ = ["unsupported", "cache_dir", "compiled_library", "simulate_compiled",
+           "lane_change_rollout",
            "FastLoopError", "note_fallback"]
 
-_P_NAMES = ("DT", "GAIN", "LANE_WIDTH", "WIDTH", "LENGTH",
+_P_NAMES = ("DT", "T0", "GAIN", "LANE_WIDTH", "WIDTH", "LENGTH",
             "THETA_FF", "AMPLITUDE", "G", "W2", "ZW2", "SIGN", "START", "DURATION",
             "THRESHOLD", "REACTION_TIME", "BLEND_TIME", "LAG_A", "THR_EY", "THR_RATE",
             "LANE_CHANGE", "YIELDS",
@@ -141,8 +144,14 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
 
 
 def find_compiler() -> str | None:
-    """The system C compiler (``$CC``, else ``cc``, ``gcc``, ``clang``), None if none."""
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+    """The system C compiler (``$CC``, else ``cc``, ``gcc``, ``clang``), None if none
+    (looked up once per ``$CC`` and ``$PATH``)."""
+    return _which(os.environ.get("CC"), os.environ.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _which(cc: str | None, path: str | None) -> str | None:
+    for name in (cc, "cc", "gcc", "clang"):
         if name and shutil.which(name):
             return shutil.which(name)
     return None
@@ -278,13 +287,17 @@ def _ptr(a: np.ndarray, ctype=ctypes.c_double):
 def _parameters(world) -> np.ndarray:
     """The parameter vector of the compiled loop for ``world`` (its driver, arms, road,
     traffic and EPS)."""
-    sc, drv = world.scenario, world.driver
-    dp = sc.driver
-    arm = drv.relaxed_arm
-    lag = 1.0 if dp.lk_lag <= 0.0 else 1.0 - math.exp(-world.dt / dp.lk_lag)
+    sc = world.scenario
+    return _vector(sc.driver, sc.road, sc.vehicle, sc.idm, world.driver,
+                   world.driver.relaxed_arm, world.dt, world.eps.gain, 0.0)
+
+
+def _vector(dp, road, vehicle, idm, drv, arm, dt: float, gain: float,
+            t0: float) -> np.ndarray:
+    lag = 1.0 if dp.lk_lag <= 0.0 else 1.0 - math.exp(-dt / dp.lk_lag)
     vals = {
-        "DT": world.dt, "GAIN": world.eps.gain, "LANE_WIDTH": sc.road.lane_width,
-        "WIDTH": sc.vehicle.width, "LENGTH": sc.vehicle.length,
+        "DT": dt, "T0": t0, "GAIN": gain, "LANE_WIDTH": road.lane_width,
+        "WIDTH": vehicle.width, "LENGTH": vehicle.length,
         "THETA_FF": drv.theta_ff, "AMPLITUDE": drv.amplitude, "G": drv._g, "W2": drv._w2,
         "ZW2": drv._2zw, "SIGN": dp.sign, "START": dp.start, "DURATION": dp.duration,
         "THRESHOLD": dp.threshold, "REACTION_TIME": dp.reaction_time,
@@ -293,10 +306,65 @@ def _parameters(world) -> np.ndarray:
         "LANE_CHANGE": float(dp.maneuver == "lane-change"),
         "YIELDS": float(dp.behaviour == "compliant" and dp.resist_torque == 0.0),
         "ARM_K": arm.k, "ARM_B": arm.b, "ARM_J": arm.J, "ARM_COMP": arm.comp,
-        "IDM_A": sc.idm.a, "IDM_B": sc.idm.b, "IDM_D0": sc.idm.d0, "IDM_T": sc.idm.T,
-        "IDM_DELTA": sc.idm.delta, "IDM_BMAX": sc.idm.b_max,
+        "IDM_A": idm.a, "IDM_B": idm.b, "IDM_D0": idm.d0, "IDM_T": idm.T,
+        "IDM_DELTA": idm.delta, "IDM_BMAX": idm.b_max,
     }
     return np.array([float(vals[n]) for n in _P_NAMES])
+
+
+def lane_change_rollout(plant, driver, arm, road, x0: np.ndarray, steps: int):
+    """The compiled open-loop lane change of :func:`~steerguard.sim.driver.calibrate_amplitude`:
+    ``ey_end(amplitude)``, the e_y [m] after ``steps`` fine steps from ``x0`` at the start of
+    the manoeuvre with no corrective torque; None without a compiler (or with
+    ``STEERGUARD_FAST_LOOP=0``).
+
+    Parameters
+    ----------
+    plant : Plant
+        The simulated car.
+    driver : Driver
+        A driver with the manoeuvre's parameters (his amplitude is replaced).
+    arm : ArmImpedance
+        His arms (k [Nm/rad], b [Nm s/rad], J [kg m^2], comp [-]).
+    road : RoadParams
+        Lane width [m] and curvature [1/m].
+    x0 : ndarray
+        The state at the start of the manoeuvre.
+    steps : int
+        Fine steps [-].
+    """
+    if os.environ.get("STEERGUARD_FAST_LOOP", "1") == "0" or find_compiler() is None:
+        return None
+    try:
+        lib = compiled_library(plant, MonitorParams())
+    except FastLoopError as e:
+        note_fallback(str(e))
+        return None
+    P = _vector(driver.params, road, plant.vehicle, IDMParams(), driver, arm, plant.params.dt,
+                1.0, driver.params.start)
+    none = np.zeros(0)
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    trace = np.empty((steps + 1, NX))
+    tvs = np.empty(steps + 1)
+    flat = np.zeros(steps)
+    ubyte = np.zeros(steps, dtype=np.ubyte)
+    kappa = np.full(steps, road.curvature)
+    lane, reacts = np.zeros(1, dtype=np.intc), np.zeros(1, dtype=np.ubyte)
+
+    def ey_end(amplitude: float) -> float:
+        P[_P["AMPLITUDE"]] = amplitude
+        ptr = lib.sgf_new(_ptr(P), 0, _ptr(lane, ctypes.c_int), _ptr(reacts, ctypes.c_ubyte),
+                          _ptr(none), _ptr(none), _ptr(none), _ptr(x0))
+        if not ptr:
+            raise MemoryError("the compiled loop could not allocate its state")
+        try:
+            lib.sgf_run(ptr, 0, steps, _ptr(flat), _ptr(kappa), _ptr(trace), _ptr(tvs),
+                        _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(ubyte, ctypes.c_ubyte))
+        finally:
+            lib.sgf_free(ptr)
+        return float(trace[steps, X.EY])
+
+    return ey_end
 
 
 class _Compiled:

@@ -24,7 +24,9 @@ per fine step.
 
 from __future__ import annotations
 
+import functools
 import math
+import threading
 
 import casadi as ca
 import numpy as np
@@ -38,7 +40,7 @@ from ..params import (
 )
 from ..state import NX, X
 
-__all__ = ["PlantParams", "ArmImpedance", "Plant", "GRAVITY"]
+__all__ = ["PlantParams", "ArmImpedance", "Plant", "GRAVITY", "shared_plant"]
 
 GRAVITY = 9.81
 """Gravitational acceleration [m/s^2]."""
@@ -262,3 +264,23 @@ class Plant:
         x[X.VY], x[X.R], x[X.THETA], x[X.EPSI] = sol
         tr = float(ca.Function("tr", [free], [tau_r])(sol))
         return x, tr
+
+
+@functools.lru_cache(maxsize=16)
+def _shared(vp: VehicleParams, sp: SteeringParams, pp: PlantParams, thread: int) -> Plant:
+    return Plant(vp, sp, pp)
+
+
+def shared_plant(vehicle: VehicleParams, steering: SteeringParams,
+                 params: PlantParams = PlantParams()) -> Plant:
+    """A :class:`Plant` for these parameters, built once per thread and reused (building the
+    RK4 Function takes a few ms; a Plant's evaluation buffers must not be shared between
+    threads).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    steering : SteeringParams
+    params : PlantParams
+    """
+    return _shared(vehicle, steering, params, threading.get_ident())

@@ -9,9 +9,7 @@ reaches into the parts.
 
 from __future__ import annotations
 
-import functools
 import math
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -24,7 +22,7 @@ from ..scenario.schema import Scenario
 from ..state import Observation, X
 from .driver import DriverModel, build_driver
 from .eps import EPS
-from .plant import Plant
+from .plant import Plant, shared_plant
 from .sensors import Sensors
 from .traffic import Traffic
 
@@ -49,13 +47,6 @@ def initial_state(plant: Plant, speed: float, kappa: float) -> tuple[np.ndarray,
         The augmented state and the aligning torque there [Nm].
     """
     return plant.steady_state(speed, kappa)
-
-
-@functools.lru_cache(maxsize=16)
-def _plant(vp, sp, pp, thread: int) -> Plant:
-    # Building the RK4 Function takes a few ms; reuse it per thread (a Plant's evaluation
-    # buffers must not be shared between threads).
-    return Plant(vp, sp, pp)
 
 
 @dataclass(frozen=True)
@@ -92,7 +83,7 @@ class World:
         sc = self.scenario = scenario
         self.dt = sc.plant.dt
         self.kappa = sc.road.curvature
-        self.plant = _plant(sc.vehicle, sc.steering, sc.plant, threading.get_ident())
+        self.plant = shared_plant(sc.vehicle, sc.steering, sc.plant)
         self._x0, tau_r0 = initial_state(self.plant, sc.ego_speed, self.kappa)
         self.driver: DriverModel = build_driver(sc, self._x0, tau_r0, self.plant)
         s0 = float(self._x0[X.S])

@@ -251,7 +251,7 @@ int sgf_run(sgf_t* f, int k0, int n, const double* move, const double* kappa, do
   double* res[1] = {f->out};
   for (int j = 0; j < n; ++j) {
     int k = k0 + j;
-    double t = (double)k * dt;
+    double t = P[SGF_P_T0] + (double)k * dt;
     double* x = f->x;
     memcpy(x_tr + (size_t)k * SGF_NX, x, SGF_NX * sizeof(double));
     memcpy(tvs_tr + (size_t)k * nt, f->s, nt * sizeof(double));
