@@ -182,3 +182,27 @@ def test_compiled_calibration_gives_the_same_amplitude(monkeypatch):
         got.append(calibrate_amplitude(drv, sc.vehicle, sc.steering, sc.plant, road, 12.0))
     calibrate_amplitude.cache_clear()
     assert got[0] == got[1]
+
+
+def test_sweep_with_reused_controllers_gives_the_same_rows(tmp_path):
+    """A worker's controllers are built once and reset per run: the rows of new ones."""
+    import csv
+
+    from steerguard.experiment.sweep import run_sweep
+    from steerguard.scenario.sweepfile import sweep_from_dict
+
+    sweep = sweep_from_dict({
+        "name": "reuse", "base": "paper", "controllers": ["rti", "rti-intent"], "samples": 3,
+        "seed": 5, "random": {"ego.speed": [8.0, 14.0], "driver.duration": [4.0, 6.0]},
+    }, "<test>")
+    rows = []
+    for reuse in (False, True):
+        out = tmp_path / f"reuse{reuse}"
+        res = run_sweep(sweep, out, workers=1, progress=False, reuse_controllers=reuse)
+        assert res.errors == 0 and res.ran == 9
+        with (out / "results.csv").open() as fh:
+            rows.append(sorted(csv.DictReader(fh), key=lambda r: (r["case"], r["controller"])))
+    timing = {"solve_ms_median", "solve_ms_p99"}
+    for a, b in zip(*rows, strict=True):
+        assert {k: v for k, v in a.items() if k not in timing} == {
+            k: v for k, v in b.items() if k not in timing}

@@ -61,9 +61,13 @@ def _run_chunk(items: list[tuple[int, str, str, dict]], log_dir: str | None,
     from .run import run_scenario
 
     out = []
+    parsed: dict[int, tuple[dict, object]] = {}  # id(d) -> (d, scenario): a case's runs share d
     for case, name, kind, d in items:
         try:
-            sc = scenario_from_dict(d, f"case {case}")
+            got = parsed.get(id(d))
+            if got is None or got[0] is not d:
+                got = parsed[id(d)] = (d, scenario_from_dict(d, f"case {case}"))
+            sc = got[1]
             log = run_scenario(sc, kind, controller=_controller(sc, kind, reuse), name=name)
             summary = summarize(log)
             if log_dir is not None:
@@ -166,7 +170,7 @@ def _open_executor(workers: int, scheduler: str | None):
 
 def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
               scheduler: str | None = None, keep_logs: bool = False, progress: bool = True,
-              limit: int | None = None, restart: bool = False, reuse_controllers: bool = False,
+              limit: int | None = None, restart: bool = False, reuse_controllers: bool = True,
               on_row: Callable[[dict], None] | None = None,
               executor: Executor | None = None) -> SweepRun:
     """Run every missing (case, controller) of ``sweep`` and append its row to
@@ -191,8 +195,9 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     restart : bool, optional
         Clear ``out`` of another sweep's results instead of refusing.
     reuse_controllers : bool, optional
-        Cache controllers per worker (faster, not bit-reproducible for the RTI controller;
-        see the module docstring).
+        Build each worker's controllers once per set of the parameters they are built from
+        and reset them before each run (default; a controller's reset gives the runs of a
+        new one: the RTI rebuilds its QP memory), instead of building one per run.
     on_row : callable, optional
         Called with every row written (in this process).
     executor : concurrent.futures.Executor, optional
