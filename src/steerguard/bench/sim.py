@@ -47,17 +47,21 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 21,
         ``wall_s_median`` [s] and ``wall_s`` (every run) [s] of the compiled loop,
         ``reference_realtime_factor`` [-], ``reference_wall_s_median`` [s] and
         ``reference_wall_s`` [s] of today's loop, ``speedup`` (reference median / compiled
-        median) [-], ``fast_loop`` (None, or why the compiled loop did not run),
-        ``sim_s`` [s], ``scenario``, ``controller``, ``repeats``, ``load_avg`` (1-minute
-        load average at the start and the end) [-], ``cpus``, ``python``, ``machine``.
+        median) [-]; the same in thread CPU time, which the other jobs of a shared machine
+        disturb less (``cpu_s_median``, ``cpu_realtime_factor``, ``reference_cpu_s_median``,
+        ``reference_cpu_realtime_factor``, ``cpu_speedup``); ``fast_loop`` (None, or why
+        the compiled loop did not run), ``sim_s`` [s], ``scenario``, ``controller``,
+        ``repeats``, ``load_avg`` (1-minute load average at the start and the end) [-],
+        ``cpus``, ``python``, ``machine``.
     """
     from ..scenario import load_scenario
     from ..sim.fast import unsupported
 
     sc = load_scenario(scenario)
     load0 = _load()
-    walls, refs = time_both(sc, kind, repeats)
+    walls, refs, cpu, cpu_ref = time_both(sc, kind, repeats)
     med, ref = statistics.median(walls), statistics.median(refs)
+    cmed, cref = statistics.median(cpu), statistics.median(cpu_ref)
     out = {
         "realtime_factor": sc.duration / med,
         "wall_s_median": med,
@@ -66,6 +70,11 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 21,
         "reference_wall_s_median": ref,
         "reference_wall_s": refs,
         "speedup": ref / med,
+        "cpu_s_median": cmed,
+        "cpu_realtime_factor": sc.duration / cmed,
+        "reference_cpu_s_median": cref,
+        "reference_cpu_realtime_factor": sc.duration / cref,
+        "cpu_speedup": cref / cmed,
         "fast_loop": unsupported(sc),
         "sim_s": sc.duration,
         "scenario": sc.name,
@@ -123,7 +132,7 @@ def time_runs(sc, kind: str, repeats: int, fast: bool | None = None) -> list[flo
     return walls
 
 
-def time_both(sc, kind: str, repeats: int) -> tuple[list[float], list[float]]:
+def time_both(sc, kind: str, repeats: int) -> tuple[list[float], ...]:
     """Wall times [s] of ``repeats`` runs on the compiled loop and on today's, alternating
     (one controller of ``kind`` for both, reset per run, after one untimed run of each).
 
@@ -138,8 +147,8 @@ def time_both(sc, kind: str, repeats: int) -> tuple[list[float], list[float]]:
 
     Returns
     -------
-    (compiled, reference) : tuple of list of float
-        Wall times [s].
+    (compiled, reference, compiled_cpu, reference_cpu) : tuple of list of float
+        Wall times [s] and thread CPU times [s].
     """
     from ..experiment import build_controller
     from ..sim.loop import simulate
@@ -148,12 +157,14 @@ def time_both(sc, kind: str, repeats: int) -> tuple[list[float], list[float]]:
     simulate(sc, ctrl)  # warm-up: calibration cache, the compiled library, first calls
     simulate(sc, ctrl, fast=False)
     walls: dict[bool, list[float]] = {True: [], False: []}
+    cpus: dict[bool, list[float]] = {True: [], False: []}
     for i in range(max(1, repeats)):
         for compiled in ((True, False) if i % 2 == 0 else (False, True)):
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             simulate(sc, ctrl, fast=None if compiled else False)
             walls[compiled].append(time.perf_counter() - t0)
-    return walls[True], walls[False]
+            cpus[compiled].append(time.thread_time() - c0)
+    return walls[True], walls[False], cpus[True], cpus[False]
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -194,9 +205,11 @@ def format_table(res: dict) -> str:
     return (f"{res['scenario']} ({res['controller']}), {sim:.1f} s simulated, medians of {n} "
             f"runs each, alternating; load average {res['load_avg'][0]} -> "
             f"{res['load_avg'][1]} on {res['cpus']} CPUs\n\n"
-            "| loop | wall ms (median) | x real time | target |\n|---|---|---|---|\n"
+            "| loop | wall ms (median) | x real time | CPU ms (median) | x real time in CPU "
+            "time | target |\n|---|---|---|---|---|---|\n"
             f"| {fast} | {res['wall_s_median'] * 1e3:.1f} | {res['realtime_factor']:.0f} | "
-            ">= 500 |\n"
+            f"{res['cpu_s_median'] * 1e3:.1f} | {res['cpu_realtime_factor']:.0f} | >= 500 |\n"
             f"| today's (reference) | {res['reference_wall_s_median'] * 1e3:.1f} | "
-            f"{res['reference_realtime_factor']:.0f} | |\n"
-            f"| speed-up | | {res['speedup']:.2f} | >= 3 |")
+            f"{res['reference_realtime_factor']:.0f} | {res['reference_cpu_s_median'] * 1e3:.1f}"
+            f" | {res['reference_cpu_realtime_factor']:.0f} | |\n"
+            f"| speed-up | | {res['speedup']:.2f} | | {res['cpu_speedup']:.2f} | >= 3 |")

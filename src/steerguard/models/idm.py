@@ -170,35 +170,35 @@ def predict(s0, v0, lanes, N: int, Ts: float, p: IDMParams, length: float,
     v_des = [x if x > 0.1 else 0.1 for x in v]  # np.maximum(v, 0.1)
     S, V = [s], [v]
     sab = 2.0 * math.sqrt(p.a * p.b)
-    order = sorted(set(lanes))
-    groups = [[j for j in range(n) if lanes[j] == ln] for ln in order]
+    pa, delta, T, d0, b_max = p.a, p.delta, p.T, p.d0, -p.b_max
+    mates = [[q for q in range(n) if q != j and lanes[q] == lanes[j]] for j in range(n)]
+    ev_here = [ev is not None and lanes[j] == ev[2] for j in range(n)]
     for i in range(N):
+        e = ev[0] + i * Ts * ev[1] if ev is not None else 0.0
         acc = [0.0] * n
-        for ln, idx in zip(order, groups, strict=True):
-            pos = [s[j] for j in idx]
-            spd = [v[j] for j in idx]
-            if ev is not None and ln == ev[2]:
-                pos.append(ev[0] + i * Ts * ev[1])
-                spd.append(ev[1])
-            m = len(pos)
-            for k, j in enumerate(idx):
-                lead = -1  # the next one in a stable sort on pos (preceding)
-                for q in range(m):
-                    if q == k or not (pos[q] > pos[k] or (pos[q] == pos[k] and q > k)):
-                        continue
-                    if lead < 0 or pos[q] < pos[lead] or (pos[q] == pos[lead] and q < lead):
-                        lead = q
-                vj = v[j]
-                free = 1.0 - ((vj if vj > 0.0 else 0.0) / v_des[j]) ** p.delta  # (8a)
-                if lead < 0:
-                    a = p.a * free
-                else:
-                    gap = pos[lead] - pos[k] - length
-                    d = p.T * vj + vj * (vj - spd[lead]) / sab
-                    d_star = p.d0 + (d if d > 0.0 else 0.0)  # (8b)
-                    r = d_star / (gap if gap > 1e-3 else 1e-3)
-                    a = p.a * (free - r * r)  # (8a)
-                acc[j] = a if a > -p.b_max else -p.b_max
+        for j in range(n):
+            sj, vj = s[j], v[j]
+            # The leader: the next one after j in a stable sort on s of its lane (preceding),
+            # the EV placed after the vehicles of its lane.
+            lead_s = lead_v = None
+            lead_q = -1
+            for q in mates[j]:
+                sq = s[q]
+                if (sq > sj or (sq == sj and q > j)) and (
+                        lead_s is None or sq < lead_s or (sq == lead_s and q < lead_q)):
+                    lead_s, lead_v, lead_q = sq, v[q], q
+            if ev_here[j] and e >= sj and (lead_s is None or e < lead_s):
+                lead_s, lead_v = e, ev[1]
+            free = 1.0 - ((vj if vj > 0.0 else 0.0) / v_des[j]) ** delta  # (8a)
+            if lead_s is None:
+                a = pa * free
+            else:
+                gap = lead_s - sj - length
+                d = T * vj + vj * (vj - lead_v) / sab
+                d_star = d0 + (d if d > 0.0 else 0.0)  # (8b)
+                r = d_star / (gap if gap > 1e-3 else 1e-3)
+                a = pa * (free - r * r)  # (8a)
+            acc[j] = a if a > b_max else b_max
         s = [s[j] + Ts * v[j] for j in range(n)]
         v = [max(v[j] + Ts * acc[j], 0.0) for j in range(n)]
         S.append(s)
