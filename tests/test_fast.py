@@ -206,3 +206,35 @@ def test_sweep_with_reused_controllers_gives_the_same_rows(tmp_path):
     for a, b in zip(*rows, strict=True):
         assert {k: v for k, v in a.items() if k not in timing} == {
             k: v for k, v in b.items() if k not in timing}
+
+
+def test_override_latch_and_release_counted_alike():
+    """A low override torque: the driver's opposition latches and releases the override."""
+    mon = dataclasses.replace(MonitorParams(), override_torque=0.4, release_torque=0.3,
+                              release_time=0.2)
+    ref, new = _both(_paper(monitor=mon))
+    _assert_same(ref, new)
+    assert ref.record.monitor["overrides"] > 0 and ref.record.monitor["override_s"] > 0
+
+
+def test_divergence_raises_the_same_error(monkeypatch):
+    """A state beyond 1e6: both loops end the run with the same SimulationError."""
+    import steerguard.sim.world as world
+    from steerguard.sim.loop import SimulationError
+
+    real = world.initial_state
+
+    def far(plant, speed, kappa):
+        x, tau = real(plant, speed, kappa)
+        x = x.copy()
+        x[5] = 2.0e6  # s [m]
+        return x, tau
+
+    monkeypatch.setattr(world, "initial_state", far)
+    sc = _paper(duration=1.0, targets=())
+    messages = []
+    for mode in (False, True):
+        with pytest.raises(SimulationError) as e:
+            simulate(sc, fast=mode)
+        messages.append(str(e.value))
+    assert messages[0] == messages[1] and "diverged at t = 0.01 s" in messages[0]
