@@ -238,3 +238,45 @@ def test_divergence_raises_the_same_error(monkeypatch):
             simulate(sc, fast=mode)
         messages.append(str(e.value))
     assert messages[0] == messages[1] and "diverged at t = 0.01 s" in messages[0]
+
+
+def _build_in(cache: str) -> str:
+    import os
+
+    os.environ["STEERGUARD_CACHE"] = cache
+    from steerguard.params import MonitorParams as MP
+    from steerguard.params import PlantParams, SteeringParams, VehicleParams
+    from steerguard.sim.fast import compiled_library
+    from steerguard.sim.plant import Plant
+
+    compiled_library(Plant(VehicleParams(), SteeringParams(), PlantParams()), MP())
+    return "ok"
+
+
+def test_two_processes_build_at_once(tmp_path):
+    """Two workers building the same library into an empty cache: both load it."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(2) as pool:
+        assert pool.map(_build_in, [str(tmp_path)] * 2) == ["ok", "ok"]
+    assert len(list((tmp_path / "fastloop").glob("*.so"))) == 1
+    assert not list((tmp_path / "fastloop").glob("build-*"))
+
+
+def test_unwritable_cache_falls_back(tmp_path, monkeypatch):
+    """A cache folder that cannot be made: today's loop, saying why."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("STEERGUARD_CACHE", str(blocker / "cache"))
+    fast._BY_PLANT.clear()
+    fast._LIBS.clear()
+    fast._NOTED.clear()
+    sc = _paper(duration=0.5)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        log = simulate(sc)
+    assert any("compiled loop in" in str(w.message) for w in seen)
+    _assert_same(simulate(sc, fast=False), log, tol=0.0)
+    with pytest.raises(fast.FastLoopError):
+        simulate(sc, fast=True)

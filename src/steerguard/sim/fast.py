@@ -241,9 +241,12 @@ def compiled_library(plant, monitor: MonitorParams, cc: str | None = None) -> ct
             return _LIBS[key]
         folder = cache_dir() / "fastloop"
         lib_path = folder / f"sgf-{key}.so"
-        if not lib_path.is_file():
-            _build(folder, lib_path, src, cc)
-        lib = ctypes.CDLL(str(lib_path))
+        try:
+            if not lib_path.is_file():
+                _build(folder, lib_path, src, cc)
+            lib = ctypes.CDLL(str(lib_path))
+        except OSError as e:  # a cache folder that cannot be written, a library not loaded
+            raise FastLoopError(f"the compiled loop in {folder}: {e}") from None
         _declare(lib)
         _LIBS[key] = _BY_PLANT[plant, monitor, cc] = lib
         return lib
