@@ -280,3 +280,8 @@ def test_unwritable_cache_falls_back(tmp_path, monkeypatch):
     _assert_same(simulate(sc, fast=False), log, tol=0.0)
     with pytest.raises(fast.FastLoopError):
         simulate(sc, fast=True)
+
+
+def test_a_last_interval_shorter_than_the_others():
+    """A duration that is not a whole number of solve intervals (705 fine steps)."""
+    _assert_same(*_both(_paper(duration=7.05)))
