@@ -80,7 +80,9 @@ def _locked(folder: Path) -> bool:
 
 @pytest.mark.slow
 def test_1_two_sweeps_at_once_one_runs_the_other_is_refused(tmp_path):
-    sw, out = small_sweep(tmp_path, samples=6, duration=12.0), tmp_path / "out"
+    # 60 runs: long enough (also with the compiled loop) for the second sweep to find the
+    # first one still running.
+    sw, out = small_sweep(tmp_path, samples=30, duration=12.0), tmp_path / "out"
     a = subprocess.Popen(_sweep_cmd(sw, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     try:
@@ -96,10 +98,10 @@ def test_1_two_sweeps_at_once_one_runs_the_other_is_refused(tmp_path):
     assert len(b.stderr.strip().splitlines()) == 1
     assert a.returncode == 0, err_a
     lines = (out / "results.csv").read_text().splitlines()
-    assert lines[0].startswith("case,controller") and len(lines) == 1 + 12
+    assert lines[0].startswith("case,controller") and len(lines) == 1 + 60
     assert sum(ln.startswith("case,") for ln in lines) == 1  # one header
     keys = [tuple(ln.split(",")[:2]) for ln in lines[1:]]
-    assert len(set(keys)) == len(keys) == 12  # no duplicated row
+    assert len(set(keys)) == len(keys) == 60  # no duplicated row
 
 
 def test_1_a_held_lock_refuses_the_second_sweep(tmp_path, capsys):
@@ -611,6 +613,7 @@ def test_a_diverged_state_ends_the_run_with_an_error_and_exit_2(tmp_path, capsys
         return r
 
     monkeypatch.setattr(world.World, "advance", diverging)
+    monkeypatch.setenv("STEERGUARD_FAST_LOOP", "0")  # World.advance is the reference loop's
     p = scenario(tmp_path, duration=2.0)
     from steerguard.scenario import load_scenario
     from steerguard.sim import SimulationError, simulate
