@@ -81,18 +81,23 @@ class FastLoopError(RuntimeError):
     """The compiled loop could not be built or loaded (the compiler's message)."""
 
 
+_OFF = "STEERGUARD_FAST_LOOP=0"
+"""The reason when the compiled loop is switched off (said by nobody: it was asked for)."""
 _NOTED: set[str] = set()
 _NOTE_LOCK = threading.Lock()
 
 
 def note_fallback(reason: str) -> None:
-    """Say once per process and reason why a run takes today's loop (a RuntimeWarning).
+    """Say once per process and reason why a run takes today's loop (a RuntimeWarning;
+    nothing when ``STEERGUARD_FAST_LOOP=0`` asked for it).
 
     Parameters
     ----------
     reason : str
         Why the compiled loop does not run it (one line).
     """
+    if reason == _OFF:  # asked for: nothing to say
+        return
     with _NOTE_LOCK:
         if reason in _NOTED:
             return
@@ -137,7 +142,7 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
     if extra:
         return f"monitor profile {sc.monitor.profile!r} sets {', '.join(extra)}"
     if os.environ.get("STEERGUARD_FAST_LOOP", "1") == "0":
-        return "STEERGUARD_FAST_LOOP=0"
+        return _OFF
     if find_compiler() is None:
         return "no C compiler (set CC, or install cc, gcc or clang)"
     return None
