@@ -10,6 +10,10 @@ reaches the column through the EPS's safety monitor, whatever the controller is.
 
 ``sim`` knows only the controller protocol (:mod:`steerguard.control.base`); building a
 controller from a scenario is the experiment layer's job.
+
+This loop is the reference. Where :func:`steerguard.sim.fast.unsupported` allows it,
+:func:`simulate` runs the same loop with the fine steps between two solves compiled
+(:mod:`steerguard.sim.fast`), which gives the same log.
 """
 
 from __future__ import annotations
