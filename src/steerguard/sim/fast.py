@@ -366,11 +366,13 @@ def lane_change_rollout(plant, driver, arm, road, x0: np.ndarray, steps: int):
         if not ptr:
             raise MemoryError("the compiled loop could not allocate its state")
         try:
-            lib.sgf_run(ptr, 0, steps, _ptr(flat), _ptr(kappa), _ptr(trace), _ptr(tvs),
-                        _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(ubyte, ctypes.c_ubyte))
+            bad = lib.sgf_run(ptr, 0, steps, _ptr(flat), _ptr(kappa), _ptr(trace), _ptr(tvs),
+                              _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(tvs),
+                              _ptr(ubyte, ctypes.c_ubyte))
         finally:
             lib.sgf_free(ptr)
-        return float(trace[steps, X.EY])
+        # A diverged lane change has no end: NaN, which the calibration refuses.
+        return math.nan if bad >= 0 else float(trace[steps, X.EY])
 
     return ey_end
 
