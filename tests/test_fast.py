@@ -285,3 +285,31 @@ def test_unwritable_cache_falls_back(tmp_path, monkeypatch):
 def test_a_last_interval_shorter_than_the_others():
     """A duration that is not a whole number of solve intervals (705 fine steps)."""
     _assert_same(*_both(_paper(duration=7.05)))
+
+
+def test_scalar_tv_prediction_gives_the_numpy_bits(monkeypatch):
+    """models.idm.predict equals predict_targets' NumPy code bit for bit (random scenes with
+    followers, ties and the EV as a leader)."""
+    import math
+    import random
+    import types
+
+    from steerguard.control import constraints as C
+    from steerguard.params import IDMParams
+    from steerguard.state import TargetObservation
+
+    rng = random.Random(3)
+    numpy_path = types.SimpleNamespace(isfinite=lambda x: False)  # forces the NumPy code
+    for _ in range(300):
+        n = rng.randint(1, 5)
+        tg = tuple(TargetObservation(i, rng.uniform(-80, 80), rng.uniform(0, 30),
+                                     rng.choice([0, 1, -1])) for i in range(n))
+        if rng.random() < 0.3:  # a tie in arc length
+            tg = (*tg, TargetObservation(n, tg[0].s, 10.0, tg[0].lane))
+        ev = (dict(ev_s=rng.uniform(-20, 20), ev_v=rng.uniform(5, 20),
+                   ev_lane=rng.choice([0, 1])) if rng.random() < 0.5 else {})
+        fast_s, fast_v = C.predict_targets(tg, 10, 0.1, IDMParams(), 4.5, **ev)
+        monkeypatch.setattr(C, "math", numpy_path)
+        ref_s, ref_v = C.predict_targets(tg, 10, 0.1, IDMParams(), 4.5, **ev)
+        monkeypatch.setattr(C, "math", math)
+        assert np.array_equal(fast_s, ref_s) and np.array_equal(fast_v, ref_v)
