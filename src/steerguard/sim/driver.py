@@ -76,7 +76,7 @@ from ..registry import load_entry, register_driver_name, register_driver_record
 from ..road import curvature_at, lane_centre, lane_of
 from ..scenario.schema import Scenario, ScenarioError
 from ..state import DriverReport, X
-from .plant import Plant
+from .plant import Plant, shared_plant
 
 __all__ = ["DriverParams", "Driver", "PERCEIVING", "arm_impedance", "arms_for",
            "calibrate_amplitude"]
@@ -512,7 +512,7 @@ def calibrate_amplitude(params: DriverParams, vehicle: VehicleParams, steering: 
     amplitude); cached per set of parameters. On a curved road the car starts in steady
     cornering.
     """
-    pl = Plant(vehicle, steering, plant)
+    pl = shared_plant(vehicle, steering, plant)
     kappa0 = curvature_at(road, 0.0)
     x0, tau_r = pl.steady_state(speed, kappa0)
     arm = arm_impedance(params, steering, plant)
@@ -521,11 +521,21 @@ def calibrate_amplitude(params: DriverParams, vehicle: VehicleParams, steering: 
     n = int(round(params.duration / plant.dt))
     target = params.sign * road.lane_width
     profiled = road.profile is not None
+    compiled = None
     if profiled:  # where the manoeuvre happens on the road: from s at its start
         x0 = x0.copy()
         x0[X.S] = params.start * speed
+    else:
+        # The same steps compiled (steerguard.sim.fast; the same bits), where a compiler is.
+        from .fast import lane_change_rollout
+
+        compiled = lane_change_rollout(
+            pl, Driver(params, vehicle, steering, road, speed, theta_ff, 0.0), arm, road, x0,
+            n)
 
     def ey_end(a: float) -> float:
+        if compiled is not None:
+            return compiled(a)
         d = Driver(params, vehicle, steering, road, speed, theta_ff, a)
         x = x0.copy()
         for k in range(n):
