@@ -455,7 +455,11 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
     kappa_p = _ptr(kappa)
     seg = np.zeros(per_solve)
     seg_p = _ptr(seg)
-    observe, sensors, lanes = ctrl.observe, world.sensors, world.traffic.lane
+    tr = world.traffic
+    observe, sensors, lanes = ctrl.observe, world.sensors, tr.lane
+    # IDM traffic keeps its lane centre on a constant road: e_y [m] is constant per TV.
+    tv_ey, tv_len, tv_wid = tr.ey, tr.length, tr.width
+    trace.tv_ey[:] = tv_ey
     x_tr[0] = world.x
     tvs[0], tvv[0] = world.traffic.s, world.traffic.v
     tau_last = tau_d_meas = 0.0
@@ -469,7 +473,8 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
                 xk = x_tr[k]
                 observe(t, float(xk[X.THETA]), float(xk[X.THETA_DOT]), tau_last, tau_d_meas,
                         float(xk[X.VX]))
-                sensors.record(t, xk, world.kappa, tau_d_meas, tvs[k], tvv[k], lanes)
+                sensors.record(t, xk, world.kappa, tau_d_meas, tvs[k], tvv[k], lanes, tv_ey,
+                               tv_len, tv_wid)
                 cmd = ctrl.step(sensors.observe(t, tau_last))
                 moves = np.asarray(cmd.moves, dtype=float).ravel()
                 if moves.size == 0:

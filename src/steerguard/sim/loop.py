@@ -260,7 +260,6 @@ def run_log(sc: Scenario, ctrl: Controller, world: World, trace: _Trace, monitor
     wall : float
         Wall time of the loop [s].
     """
-    K = trace.t.size - 1
     record = RunRecord(
         scenario=sc, controller=ctrl.kind, report=ctrl.report(),
         driver=world.driver.report(), monitor=monitor,
