@@ -289,7 +289,7 @@ def test_a_last_interval_shorter_than_the_others():
 
 def test_scalar_tv_prediction_gives_the_numpy_bits(monkeypatch):
     """models.idm.predict equals predict_targets' NumPy code bit for bit (random scenes with
-    followers, ties and the EV as a leader)."""
+    followers, ties, the EV as a leader, TVs standing still and TVs of their own length)."""
     import math
     import random
     import types
@@ -302,8 +302,11 @@ def test_scalar_tv_prediction_gives_the_numpy_bits(monkeypatch):
     numpy_path = types.SimpleNamespace(isfinite=lambda x: False)  # forces the NumPy code
     for _ in range(300):
         n = rng.randint(1, 5)
-        tg = tuple(TargetObservation(i, rng.uniform(-80, 80), rng.uniform(0, 30),
-                                     rng.choice([0, 1, -1])) for i in range(n))
+        own = rng.random() < 0.4  # TVs of their own length (trucks, recorded cars)
+        tg = tuple(TargetObservation(
+            i, rng.uniform(-80, 80), 0.0 if rng.random() < 0.15 else rng.uniform(0, 30),
+            rng.choice([0, 1, -1]), length=rng.uniform(3.5, 15.0) if own else None)
+            for i in range(n))
         if rng.random() < 0.3:  # a tie in arc length
             tg = (*tg, TargetObservation(n, tg[0].s, 10.0, tg[0].lane))
         ev = (dict(ev_s=rng.uniform(-20, 20), ev_v=rng.uniform(5, 20),

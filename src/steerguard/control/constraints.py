@@ -122,14 +122,15 @@ def predict_targets(
     if n == 0:
         return s, v
     with_ev = ev_s is not None and ev_v is not None and ev_lane is not None
-    if all(math.isfinite(t.s) and 0.0 < t.v < math.inf and t.length is None
-           for t in targets) and (
+    if all(math.isfinite(t.s) and math.isfinite(t.v) for t in targets) and (
             not with_ev or (math.isfinite(ev_s) and math.isfinite(ev_v))):
-        # The same arithmetic on Python floats (the same bits), ten times faster; TVs of
-        # their own length or standing still take the general path below.
+        # The same arithmetic on Python floats (the same bits), ten times faster.
+        own = any(t.length is not None for t in targets)
         return idm_predict([t.s for t in targets], [max(t.v, 0.0) for t in targets],
                            [t.lane for t in targets], N, Ts, idm, length,
-                           (ev_s, ev_v, ev_lane) if with_ev else None)
+                           (ev_s, ev_v, ev_lane) if with_ev else None,
+                           [length if t.length is None else t.length for t in targets]
+                           if own else None)
     s[:, 0] = [t.s for t in targets]
     v[:, 0] = [max(t.v, 0.0) for t in targets]
     v_des = np.maximum(v[:, 0], 0.1)

@@ -131,7 +131,8 @@ def preceding(s: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def predict(s0, v0, lanes, N: int, Ts: float, p: IDMParams, length: float,
-            ev: tuple[float, float, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+            ev: tuple[float, float, int] | None = None,
+            lengths=None) -> tuple[np.ndarray, np.ndarray]:
     """Predict vehicles over ``N`` steps of ``Ts`` [s] by the IDM (8a) with forward Euler,
     each following the next vehicle ahead in its lane and keeping its current speed as
     desired speed (the prediction of :func:`steerguard.control.constraints.predict_targets`).
@@ -159,6 +160,10 @@ def predict(s0, v0, lanes, N: int, Ts: float, p: IDMParams, length: float,
     ev : (float, float, int), optional
         The EV's arc length [m], its constant speed [m/s] and lane: then it leads the
         vehicles behind it in that lane, placed after vehicles at the same arc length.
+    lengths : sequence of float, optional
+        Each vehicle's own length [m] (the gap is then between the bumpers, half of each
+        car's length from its CoG; the EV's is ``length``); None: ``length`` for all.
+        A vehicle standing still at the start (speed 0) stays where it is.
 
     Returns
     -------
@@ -170,6 +175,9 @@ def predict(s0, v0, lanes, N: int, Ts: float, p: IDMParams, length: float,
     v = [float(x) for x in v0]
     lanes = [int(x) for x in lanes]
     v_des = [x if x > 0.1 else 0.1 for x in v]  # np.maximum(v, 0.1)
+    standing = [x <= 0.0 for x in v]
+    own = lengths is not None
+    L = [float(x) for x in lengths] if own else [length] * n
     S, V = [s], [v]
     sab = 2.0 * math.sqrt(p.a * p.b)
     pa, delta, T, d0, b_max = p.a, p.delta, p.T, p.d0, -p.b_max
@@ -184,25 +192,26 @@ def predict(s0, v0, lanes, N: int, Ts: float, p: IDMParams, length: float,
             # the EV placed after the vehicles of its lane.
             lead_s = lead_v = None
             lead_q = -1
+            lead_len = length
             for q in mates[j]:
                 sq = s[q]
                 if (sq > sj or (sq == sj and q > j)) and (
                         lead_s is None or sq < lead_s or (sq == lead_s and q < lead_q)):
-                    lead_s, lead_v, lead_q = sq, v[q], q
+                    lead_s, lead_v, lead_q, lead_len = sq, v[q], q, L[q]
             if ev_here[j] and e >= sj and (lead_s is None or e < lead_s):
-                lead_s, lead_v = e, ev[1]
+                lead_s, lead_v, lead_len = e, ev[1], length
             free = 1.0 - ((vj if vj > 0.0 else 0.0) / v_des[j]) ** delta  # (8a)
             if lead_s is None:
                 a = pa * free
             else:
-                gap = lead_s - sj - length
+                gap = lead_s - sj - (0.5 * (L[j] + lead_len) if own else length)
                 d = T * vj + vj * (vj - lead_v) / sab
                 d_star = d0 + (d if d > 0.0 else 0.0)  # (8b)
                 r = d_star / (gap if gap > 1e-3 else 1e-3)
                 a = pa * (free - r * r)  # (8a)
             acc[j] = a if a > b_max else b_max
         s = [s[j] + Ts * v[j] for j in range(n)]
-        v = [max(v[j] + Ts * acc[j], 0.0) for j in range(n)]
+        v = [0.0 if standing[j] else max(v[j] + Ts * acc[j], 0.0) for j in range(n)]
         S.append(s)
         V.append(v)
     return np.array(S).T.reshape(n, N + 1), np.array(V).T.reshape(n, N + 1)
