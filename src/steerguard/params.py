@@ -22,7 +22,7 @@ __all__ = [
     "LibraryDriverParams", "NeuromuscularDriverParams", "PreviewDriverParams",
     "TwoPointDriverParams", "DRIVER_SHARED_KEYS", "REACTIONS",
     "PlantParams", "RoadParams", "SafetyParams", "SteeringParams", "TargetSpec",
-    "ValidationParams", "VehicleParams", "RobotParams",
+    "ValidationParams", "VehicleParams", "RobotParams", "RecordedVehicle", "ReplayParams",
     "BEHAVIOURS", "DIRECTIONS", "MANEUVERS", "PERCEIVING", "MAX_PROBE_AMPLITUDE",
     "R171_OVERRIDE_TORQUE", "TYRES", "MONITOR_PROFILES", "monitor_profile",
     "EGO_SPEED_RANGE", "MAX_DURATION", "MAX_GAP", "MAX_SPEED", "PLANT_RATE_STEP",
@@ -648,6 +648,84 @@ class TargetSpec:
     def v_des(self) -> float:
         """Desired speed [m/s] (at least 0.1, so the IDM is defined at standstill)."""
         return max(self.speed if self.desired_speed is None else self.desired_speed, 0.1)
+
+
+# ------------------------------------------------------------------ recorded (replayed) traffic
+
+@dataclass(frozen=True)
+class RecordedVehicle:
+    """One recorded vehicle of a scene ([[replay.vehicles]]): its trajectory along the
+    reference line (the EV's starting-lane centre line), sampled at the times ``t``.
+
+    Between samples the position is interpolated linearly in time; before the first and
+    after the last sample the vehicle is not on the road (it has not entered the scene or
+    has left it), except a ``static`` one, which stands at its one sample for the whole run.
+    """
+
+    id: int
+    """The vehicle's id in its source (the CommonRoad obstacle id) [-]."""
+    length: float
+    """Body length [m], 0.5 to 30."""
+    width: float
+    """Body width [m], 0.3 to 4."""
+    t: tuple[float, ...]
+    """Sample times [s] of the scenario's clock (t = 0: the EV's start), strictly
+    increasing."""
+    s: tuple[float, ...]
+    """Arc length of its centre along the reference line at each sample [m]."""
+    ey: tuple[float, ...]
+    """Lateral offset of its centre from the reference line at each sample [m], positive
+    to the left."""
+    v: tuple[float, ...]
+    """Speed along the road at each sample [m/s], >= 0."""
+    heading: tuple[float, ...] = ()
+    """Heading relative to the reference line at each sample [rad]; () when not given."""
+    static: bool = False
+    """A static obstacle: one sample, a box that never moves [-]."""
+
+    def __post_init__(self) -> None:
+        where = f"RecordedVehicle {self.id!r}"
+        if not (isinstance(self.id, int) and not isinstance(self.id, bool)):
+            raise ValueError(f"{where}: id: expected an integer")
+        for n, lo, hi in (("length", 0.5, 30.0), ("width", 0.3, 4.0)):
+            x = getattr(self, n)
+            if not (isinstance(x, (int, float)) and math.isfinite(x) and lo <= x <= hi):
+                raise ValueError(f"{where}: {n} = {x!r}: expected {lo:g} to {hi:g} m")
+        n = len(self.t)
+        if n < 1:
+            raise ValueError(f"{where}: t: expected at least one sample")
+        if self.static and n != 1:
+            raise ValueError(f"{where}: t: {n} samples: a static obstacle has exactly one")
+        for name in ("t", "s", "ey", "v") + (("heading",) if self.heading else ()):
+            arr = getattr(self, name)
+            if len(arr) != n:
+                raise ValueError(f"{where}: {name}: {len(arr)} samples, expected {n} (as t)")
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                       and math.isfinite(x) for x in arr):
+                raise ValueError(f"{where}: {name}: expected finite numbers")
+        if any(b <= a for a, b in zip(self.t, self.t[1:], strict=False)):
+            raise ValueError(f"{where}: t: expected strictly increasing times")
+        if any(x < 0 or x > MAX_SPEED for x in self.v):
+            raise ValueError(f"{where}: v: expected speeds from 0 to {MAX_SPEED:g} m/s "
+                             "(MAX_SPEED)")
+
+
+@dataclass(frozen=True)
+class ReplayParams:
+    """Recorded traffic replayed along the road ([replay] table of a scenario)."""
+
+    vehicles: tuple[RecordedVehicle, ...] = ()
+    """The recorded vehicles [-]."""
+    reactive: bool = False
+    """Opt-in: replay each vehicle until the EV's body enters its lane ahead of it, then
+    drive it by the IDM (8) from its recorded state [-]."""
+
+    def __post_init__(self) -> None:
+        ids = [v.id for v in self.vehicles]
+        if len(set(ids)) != len(ids):
+            dup = next(i for i in ids if ids.count(i) > 1)
+            raise ValueError(f"ReplayParams.vehicles: id {dup} listed twice: expected "
+                             "unique ids")
 
 
 # ------------------------------------------------------------ the steering robot of protocol tests

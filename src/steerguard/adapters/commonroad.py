@@ -1,36 +1,49 @@
-"""CommonRoad scenarios in and out (extra ``commonroad``: commonroad-io 2026.x, tomli-w).
+"""CommonRoad scenarios in and out (extra ``commonroad``: commonroad-io 2026.x,
+commonroad-clcs, tomli-w).
 
 Import
     :func:`import_commonroad` turns a CommonRoad XML scenario into a steerguard scenario
-    TOML and validates it with steerguard's own loader. What it can map: a straight or
-    constant-curvature road of adjacent same-direction lanelets of one width (a lane may be
-    a chain of lanelets joined by single successors); the ego from the planning problem's
-    initial state (or from a dynamic obstacle named by ``ego_obstacle``); dynamic obstacles
-    of type car as target vehicles. Everything else is a :class:`CommonRoadError` naming the
-    file and the element id.
+    TOML (a road along the arc length and the recorded traffic, replayed) and validates it
+    with steerguard's own loader. What cannot be mapped is a :class:`CommonRoadError`
+    naming the file and the element id.
 
-    Mapping (road frame: s along the ego lane's centre line, e_y to the left, docs/equations.md
-    section 9):
+    Mapping (road frame: s along the reference line, e_y to the left, (1f)):
 
-    - ``road.lane_width``: distance between a lanelet's left and right bound vertices,
-      constant within ``width_tol`` on every lane; ``lanes_left``/``lanes_right``: the
-      adjacent lanelets left/right of the ego's lanelet.
-    - ``road.curvature``: a line or circle fitted to the ego lane's centre line, which must
-      fit within ``curvature_tol`` (metres of lateral error, not 1/m), positive to the left.
-    - ``ego.speed``: the initial state's velocity; the ego must start within 0.5 m of its
-      lanelet's centre line (steerguard starts the EV on its lane centre).
-    - each car obstacle -> ``[[targets]]``: lane = its e_y rounded to a lane, gap = the
-      difference of arc lengths along the ego lane's centre line of its and the ego's
-      centre points (CoG to CoG, taking the shape's centre as the CoG), speed = its initial
-      velocity, desired_speed = its *final* predicted velocity by default (the speed the
-      recording settles to; "mean" and "initial" are options), reacts = an option (default
-      true, steerguard's IDM TVs; a CommonRoad trajectory itself does not react).
-      Obstacle sizes are not imported: steerguard gives every car ``vehicle.length`` x
-      ``vehicle.width``. A TV keeps its lane; lateral motion in its prediction is dropped.
-    - ``duration``: the option, else the end of the planning problem's goal time interval,
-      else the last predicted time step of any obstacle.
-    - The driver's manoeuvre is not part of CommonRoad: it comes from ``driver`` (default a
-      compliant lane change to the left at 2 s over 5 s, as in the paper case).
+    - **Reference line**: the centre line of the ego's lanelet, its predecessors (up to
+      :data:`BACK` m behind the ego) and its successors (at a fork the one toward the
+      planning problem's goal lanelets, else the straightest), smoothed by a cubic
+      smoothing spline and resampled every metre by commonroad-clcs's reference-path
+      processing; its curvilinear coordinate system (commonroad-clcs) projects every point
+      to (s, e_y). s = 0 is the ego's projection; the ego must lie within
+      ``ego_lateral_tol`` of the line (steerguard starts the EV on it).
+    - ``[road.profile]``: ``s`` every ``step`` m over the reference line (to the end the
+      run can reach, plus a margin); ``kappa`` the smoothed line's curvature there;
+      ``boundaries`` the lateral offsets of the same-direction lanes' bounds, found by
+      adjacency (``adj_left``/``adj_right`` with the same direction) from every lanelet of
+      the reference line and projected. A lane that is missing at some s (it ends, merges
+      or has not begun) has width 0 there; an adjacent lanelet running the other way is
+      beyond the road edge (the outermost rows). ``lanes_left``/``lanes_right``: the most
+      lanes on each side along the line; ``lane_width``: the ego lanelet's mean width.
+    - ``[ego]`` speed: the initial state's velocity (5 to 60 m/s, the schema's range).
+    - ``[replay]``: every dynamic obstacle's states from the ego's initial time step on,
+      each position (the centre of its shape) projected to (s, e_y), v the recorded speed
+      times cos(heading), heading its orientation minus the reference line's, its shape's
+      length and width; static obstacles as boxes (``static = true``). Dropped (named in
+      the description): an obstacle whose first state after t = 0 is off the mapped road
+      (outside the reference line's s range, the projection domain or more than
+      :data:`OFF_ROAD` m beyond a road edge), one that drives against the road, one without
+      an exact position; a trajectory is cut at its first state off the mapped road.
+    - ``duration``: the option, else the end of the goal's time interval (else the longest
+      trajectory), at least the lane change and 2 s more, at most the time the ego needs at
+      its speed to reach the end of the mapped road less 20 m. A recorded vehicle whose
+      recording ends before the run keeps its last speed and lateral position
+      (:mod:`steerguard.sim.replay`).
+    - The driver's manoeuvre is not part of CommonRoad: it comes from ``driver``; default
+      a compliant lane change at 2 s over 5 s to the left, or to the right where the ego
+      has no lane on its left.
+
+    A scene whose ego has no same-direction lane beside it is refused: the inattentive
+    lane change needs a lane to change into.
 
 Export
     :func:`export_run` writes a run folder (:meth:`RunLog.load`) as a CommonRoad XML
@@ -49,7 +62,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +70,6 @@ import numpy as np
 from ..params import DriverParams, RoadParams
 from ..record.log import RunLog, write_atomic
 from ..registry import controller_kinds
-from ..road import lane_of
 from ..scenario.schema import Scenario, ScenarioError, read_scenario, scenario_from_dict
 from ..state import X
 
@@ -76,13 +88,17 @@ try:  # the optional dependencies of the extra
     from commonroad.scenario.scenario import ScenarioID
     from commonroad.scenario.state import CustomState, InitialState, KSState
     from commonroad.scenario.trajectory import Trajectory
+    from commonroad_clcs.clcs import CurvilinearCoordinateSystem
+    from commonroad_clcs.config import CLCSParams, ProcessingOption
+    from commonroad_clcs.util import resample_polyline
 except ImportError as _e:  # pragma: no cover - exercised only without the extra
     _IMPORT_ERROR: ImportError | None = _e
 else:
     _IMPORT_ERROR = None
 
 __all__ = ["CommonRoadError", "ImportOptions", "DEFAULT_DRIVER", "EV_OBSTACLE_ID",
-           "scenario_dict_from_commonroad", "import_commonroad", "export_run"]
+           "RoadFrame", "road_frame", "scenario_dict_from_commonroad", "import_commonroad",
+           "export_run", "BACK", "OFF_ROAD"]
 
 EV_OBSTACLE_ID = 9000
 """Id of the EV's own trajectory record among the exported dynamic obstacles."""
@@ -92,14 +108,20 @@ _PLANNING_PROBLEM_ID = 1
 
 DEFAULT_DRIVER = DriverParams(maneuver="lane-change", direction="left", start=2.0,
                               duration=5.0, behaviour="compliant")
-"""The driver of an imported scenario unless told otherwise: the paper case's lane change."""
+"""The driver of an imported scenario unless told otherwise: the paper case's lane change
+(to the right instead where the ego has no lane on its left)."""
 
-_EGO_LATERAL_TOL = 0.5  # m: steerguard starts the EV on its lane centre
+BACK = 150.0
+"""How far behind the ego the reference line reaches, through predecessors [m]: the
+recorded vehicles the sensors see behind the EV."""
+OFF_ROAD = 2.0
+"""How far beyond a road edge [m] a recorded vehicle's centre may be and still be on the
+mapped road (a car on the shoulder)."""
+_END_MARGIN = 20.0  # m: the EV's run ends this far before the mapped road does
+_SETTLE = 2.0  # s: the default run goes on this long after the lane change
+_VIEW = 60.0  # m: the profile reaches this far beyond the EV's last position
 _EGO_SAME_AS_OBSTACLE = 0.5  # m: an obstacle starting this close to the ego is the ego
-_DESIRED_TEXT = {"final": "final predicted velocity",
-                 "mean": "mean of its initial and predicted velocities",
-                 "initial": "initial velocity"}
-_DESIRED = tuple(_DESIRED_TEXT)
+_MIN_LANE = 2.0  # m: a lane narrower than this cannot take a car (RoadParams.lane_width)
 
 
 class CommonRoadError(ValueError):
@@ -120,86 +142,118 @@ class ImportOptions:
     Attributes are validated on construction (``ValueError`` naming the field).
     """
 
-    driver: DriverParams = field(default_factory=lambda: DEFAULT_DRIVER)
-    """The simulated driver and his manoeuvre (CommonRoad has none) [-]."""
+    driver: DriverParams | None = None
+    """The simulated driver and his manoeuvre (CommonRoad has none); None:
+    :data:`DEFAULT_DRIVER`, to the right where the ego has no lane on its left [-]."""
     duration: float | None = None
-    """Simulated time [s]; None: the goal's time interval end, else the longest prediction."""
-    desired_speed: str = "final"
-    """Each TV's IDM desired speed: its "final" predicted velocity, the "mean" of its
-    initial and predicted velocities, or its "initial" velocity."""
-    reacts: bool = True
-    """Whether the TVs brake for the EV (steerguard's IDM TVs) [-]."""
+    """Simulated time [s]; None: the goal's time interval end, else the longest prediction
+    (at most what the mapped road allows at the ego's speed)."""
+    reactive: bool = False
+    """Replay each vehicle until the EV's body enters its lane ahead of it, then drive it
+    by the IDM ([replay] reactive) [-]."""
     ego_obstacle: int | None = None
     """Id of a dynamic obstacle to use as the ego when the file has no planning problem
-    (that obstacle is then not a TV)."""
+    (that obstacle is then not replayed)."""
     planning_problem: int | None = None
     """Id of the planning problem whose initial state is the ego; None: the only one."""
     controller: str = "rti"
-    """Controller kind written to the scenario ("rti", "exact" or "none")."""
-    curvature_tol: float = 0.05
-    """Largest lateral deviation [m] of the ego lane's centre line from the fitted line or
-    circle."""
-    width_tol: float = 0.05
-    """Largest deviation [m] of any lane's width from the ego lane's mean width."""
+    """Controller kind written to the scenario (one of the registry's kinds)."""
+    step: float = 2.0
+    """Spacing of the road profile's samples along s [m], 0.5 to 10."""
+    smoothing: float = 0.05
+    """RMS lateral deviation [m] the smoothing spline allows from the reference lanelets'
+    centre line (its smoothing factor is the number of points times its square)."""
+    ego_lateral_tol: float = 0.5
+    """Largest distance [m] of the ego from the reference line (steerguard starts the EV
+    on it)."""
 
     def __post_init__(self) -> None:
         if self.duration is not None and not (math.isfinite(self.duration)
                                               and self.duration > 0):
             raise ValueError(f"ImportOptions.duration = {self.duration!r}: expected a "
                              "positive time in s")
-        if self.desired_speed not in _DESIRED:
-            raise ValueError(f"ImportOptions.desired_speed = {self.desired_speed!r}: expected "
-                             f"one of {', '.join(_DESIRED)}")
         if self.controller not in controller_kinds():
             raise ValueError(f"ImportOptions.controller = {self.controller!r}: expected one "
                              f"of {', '.join(controller_kinds())}")
-        for n in ("curvature_tol", "width_tol"):
+        if not (math.isfinite(self.step) and 0.5 <= self.step <= 10.0):
+            raise ValueError(f"ImportOptions.step = {self.step!r}: expected 0.5 to 10 m")
+        for n in ("smoothing", "ego_lateral_tol"):
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"ImportOptions.{n} = {v!r}: expected a positive length in m")
 
 
 # ----------------------------------------------------------------------------- geometry
-@dataclass(frozen=True)
-class _Reference:
-    """The ego lane's centre line as a line or a circle, and the road-frame projection."""
+class RoadFrame:
+    """The reference line of an imported scene and its curvilinear frame: (x, y) <-> (s, e_y)
+    with s = 0 at the ego's projection (commonroad-clcs's coordinate system, shifted).
 
-    origin: np.ndarray  # a point on the line (straight) or the circle's centre (arc)
-    direction: np.ndarray  # unit tangent (straight only)
-    radius: float  # inf for a straight line [m]
-    kappa: float  # curvature [1/m], positive to the left
-    theta0: float = 0.0  # polar angle round the centre where s = 0 (arc only) [rad]
+    Parameters
+    ----------
+    centre : ndarray
+        The reference lanelets' centre line, (n, 2) [m], in driving order.
+    smoothing : float
+        RMS deviation [m] allowed to the smoothing spline.
+    what : str
+        Names the lanelets, for an error message.
+    """
 
-    def at(self, p) -> _Reference:
-        """The same reference with s = 0 at the projection of point ``p`` (the line stays
-        where it is: only its origin moves along it)."""
-        if self.kappa == 0.0:
-            d = np.asarray(p, dtype=float) - self.origin
-            return replace(self, origin=self.origin + (d @ self.direction) * self.direction)
-        d = np.asarray(p, dtype=float) - self.origin
-        return replace(self, theta0=math.atan2(d[1], d[0]))
+    def __init__(self, centre: np.ndarray, smoothing: float, what: str) -> None:
+        pts = resample_polyline(np.asarray(centre, dtype=float), step=1.0)
+        params = CLCSParams(processing_option=ProcessingOption.SPLINE_SMOOTHING)
+        params.spline.smoothing_factor = len(pts) * smoothing ** 2
+        params.resampling.fixed_step = 1.0
+        try:
+            self._cs = CurvilinearCoordinateSystem(pts, params)
+        except Exception as e:  # the C++ backend and its checks raise anything
+            raise CommonRoadError(f"{what}: no curvilinear frame along the centre line: "
+                                  f"{type(e).__name__}: {e}") from None
+        self.s0 = 0.0
+        """The frame's own s of the ego [m]; :meth:`at` sets it."""
+        self._pos = np.asarray(self._cs.ref_pos, dtype=float)
+        self._theta = np.asarray(self._cs.ref_theta, dtype=float)
+        self._kappa = np.asarray(self._cs.ref_curv, dtype=float)
 
-    def project(self, p) -> tuple[float, float]:
-        """(s, e_y) [m] of point ``p``: s from the reference's origin (within half a turn
-        of it on an arc), e_y to the left."""
-        p = np.asarray(p, dtype=float)
-        if self.kappa == 0.0:
-            d = p - self.origin
-            n = np.array([-self.direction[1], self.direction[0]])
-            return float(d @ self.direction), float(d @ n)
-        d = p - self.origin
-        sigma = math.copysign(1.0, self.kappa)
-        ey = sigma * (self.radius - float(np.hypot(*d)))
-        # Travel is counter-clockwise round the centre on a left bend, clockwise on a right.
-        dth = (math.atan2(d[1], d[0]) - self.theta0 + math.pi) % (2 * math.pi) - math.pi
-        return sigma * self.radius * dth, ey
+    @property
+    def s_range(self) -> tuple[float, float]:
+        """First and last s of the reference line [m], from the ego."""
+        return float(self._pos[0] - self.s0), float(self._pos[-1] - self.s0)
 
-    def heading(self, s: float) -> float:
-        """Road heading [rad] at arc length ``s``."""
-        if self.kappa == 0.0:
-            return math.atan2(self.direction[1], self.direction[0])
-        sigma = math.copysign(1.0, self.kappa)
-        return self.theta0 + s / (sigma * self.radius) + sigma * 0.5 * math.pi
+    def at(self, p) -> tuple[float, float]:
+        """Put s = 0 at the projection of point ``p`` [m]; returns its (s = 0, e_y) [m]
+        (NaN when it is outside the projection domain)."""
+        s, ey = self.project(np.asarray(p, dtype=float)[None, :])
+        if math.isfinite(s[0]):
+            self.s0 += float(s[0])
+        return 0.0, float(ey[0])
+
+    def project(self, pts) -> tuple[np.ndarray, np.ndarray]:
+        """(s, e_y) [m] of the points ``pts`` (n, 2) [m]; NaN where a point is outside the
+        frame's projection domain."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+        s, ey = np.full(len(pts), np.nan), np.full(len(pts), np.nan)
+        for i, (x, y) in enumerate(pts):
+            if self._cs.cartesian_point_inside_projection_domain(x, y):
+                try:
+                    s[i], ey[i] = self._cs.convert_to_curvilinear_coords(x, y)
+                except Exception:  # on the domain's border the backend may still refuse
+                    continue
+        return s - self.s0, ey
+
+    def cartesian(self, s, ey) -> np.ndarray:
+        """(x, y) [m] of road-frame points (arrays of s and e_y [m]), shape (n, 2)."""
+        s, ey = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(ey, dtype=float))
+        return np.array([self._cs.convert_to_cartesian_coords(a + self.s0, b)
+                         for a, b in zip(s.ravel(), ey.ravel(), strict=True)]).reshape(-1, 2)
+
+    def heading(self, s) -> np.ndarray:
+        """The reference line's heading [rad] at arc lengths ``s`` [m]."""
+        return np.interp(np.asarray(s, dtype=float) + self.s0, self._pos, self._theta)
+
+    def curvature(self, s) -> np.ndarray:
+        """The reference line's curvature [1/m] at arc lengths ``s`` [m], positive to the
+        left."""
+        return np.interp(np.asarray(s, dtype=float) + self.s0, self._pos, self._kappa)
 
 
 def _point(position) -> np.ndarray:
@@ -221,37 +275,9 @@ def _number(v) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _fit_reference(pts: np.ndarray, tol: float, what: str) -> _Reference:
-    """Fit a line, else a circle, to the polyline ``pts`` (n, 2); ``CommonRoadError`` when
-    neither fits within ``tol`` [m]."""
-    mean = pts.mean(axis=0)
-    c = pts - mean
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    t = vt[0] if vt[0] @ (pts[-1] - pts[0]) > 0 else -vt[0]
-    n = np.array([-t[1], t[0]])
-    if np.max(np.abs(c @ n)) <= tol:
-        return _Reference(origin=mean, direction=t, radius=math.inf, kappa=0.0)
-    # Algebraic (Kasa) circle fit on centred coordinates: x^2 + y^2 = 2ax + 2by + k.
-    A = np.column_stack([2 * c, np.ones(len(c))])
-    (a, b, k), *_ = np.linalg.lstsq(A, np.sum(c * c, axis=1), rcond=None)
-    centre = np.array([a, b]) + mean
-    R = math.sqrt(k + a * a + b * b)
-    resid = np.abs(np.hypot(*(pts - centre).T) - R)
-    if resid.max() > tol:
-        raise CommonRoadError(f"{what}: the curvature varies (the centre line deviates "
-                              f"{resid.max():.3g} m from the best line or circle, more than "
-                              f"{tol} m): expected a straight or constant-curvature road")
-    # Centre on the left of the direction of travel: a left bend (positive curvature).
-    tangent = pts[min(1, len(pts) - 1)] - pts[0]
-    to_c = centre - pts[0]
-    left = tangent[0] * to_c[1] - tangent[1] * to_c[0] > 0
-    return _Reference(origin=centre, direction=t, radius=R,
-                      kappa=(1.0 if left else -1.0) / R)
-
-
 def _cartesian(road: RoadParams, s: np.ndarray, ey: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(x, y, road heading) [m, m, rad] of road-frame points; the EV's starting-lane centre
-    starts at the origin heading along +x."""
+    """(x, y, road heading) [m, m, rad] of road-frame points on a constant-curvature road;
+    the EV's starting-lane centre starts at the origin heading along +x."""
     s, ey = np.asarray(s, dtype=float), np.asarray(ey, dtype=float)
     k = road.curvature
     if k == 0.0:
@@ -259,6 +285,10 @@ def _cartesian(road: RoadParams, s: np.ndarray, ey: np.ndarray) -> tuple[np.ndar
     R = 1.0 / k  # signed: the centre is at (0, R)
     phi = k * s
     return (R - ey) * np.sin(phi), R - (R - ey) * np.cos(phi), phi
+
+
+def _wrap(a):
+    return (np.asarray(a, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # ------------------------------------------------------------------------------ import
@@ -275,51 +305,8 @@ def _read(path: Path):
                               f"{type(e).__name__}: {e}") from None
 
 
-def _width(lanelet, tol: float, src: str) -> float:
-    w = np.hypot(*(lanelet.left_vertices - lanelet.right_vertices).T)
-    if np.max(np.abs(w - w.mean())) > tol:
-        raise CommonRoadError(f"{src}: lanelet {lanelet.lanelet_id}: the width varies from "
-                              f"{w.min():.3g} to {w.max():.3g} m: expected a constant width")
-    return float(w.mean())
-
-
-def _side(net, lanelet, side: str, src: str) -> list:
-    """The lanelets adjacent on ``side`` ("left"/"right"), nearest first."""
-    out, cur, seen = [], lanelet, {lanelet.lanelet_id}
-    while True:
-        adj = getattr(cur, f"adj_{side}")
-        if adj is None:
-            return out
-        if not getattr(cur, f"adj_{side}_same_direction"):
-            raise CommonRoadError(f"{src}: lanelet {adj} ({side} of lanelet "
-                                  f"{cur.lanelet_id}) runs in the opposite direction: expected "
-                                  "only same-direction lanes")
-        nxt = net.find_lanelet_by_id(adj)
-        if nxt is None or adj in seen:
-            raise CommonRoadError(f"{src}: lanelet {cur.lanelet_id}: adjacent {side} lanelet "
-                                  f"{adj} is missing or loops")
-        seen.add(adj)
-        out.append(nxt)
-        cur = nxt
-
-
-def _lane_chain(net, ego_lanelet) -> list:
-    """The ego's lanelet with its single predecessors and successors, in driving order."""
-    chain, seen = [ego_lanelet], {ego_lanelet.lanelet_id}
-    for attr, front in (("predecessor", True), ("successor", False)):
-        cur = ego_lanelet
-        while len(getattr(cur, attr) or []) == 1:
-            nxt = net.find_lanelet_by_id(getattr(cur, attr)[0])
-            if nxt is None or nxt.lanelet_id in seen:
-                break
-            seen.add(nxt.lanelet_id)
-            chain.insert(0, nxt) if front else chain.append(nxt)
-            cur = nxt
-    return chain
-
-
 def _ego_state(scenario, pps, opts: ImportOptions, src: str):
-    """(initial state, id of the obstacle that is the ego or None)."""
+    """(initial state, id of the obstacle that is the ego or None, goal lanelet ids)."""
     problems = pps.planning_problem_dict if pps is not None else {}
     if opts.ego_obstacle is not None:
         ob = next((o for o in scenario.dynamic_obstacles
@@ -327,7 +314,7 @@ def _ego_state(scenario, pps, opts: ImportOptions, src: str):
         if ob is None:
             raise CommonRoadError(f"{src}: ego_obstacle = {opts.ego_obstacle}: no dynamic "
                                   "obstacle with that id")
-        return ob.initial_state, ob.obstacle_id
+        return ob.initial_state, ob.obstacle_id, set()
     if not problems:
         raise CommonRoadError(f"{src}: no planning problem, so no ego: expected a "
                               "planningProblem with an initial state, or name a dynamic "
@@ -336,11 +323,14 @@ def _ego_state(scenario, pps, opts: ImportOptions, src: str):
         if opts.planning_problem not in problems:
             raise CommonRoadError(f"{src}: planning_problem = {opts.planning_problem}: no "
                                   f"such planning problem (have {sorted(problems)})")
-        return problems[opts.planning_problem].initial_state, None
-    if len(problems) > 1:
+        pp = problems[opts.planning_problem]
+    elif len(problems) > 1:
         raise CommonRoadError(f"{src}: {len(problems)} planning problems "
                               f"{sorted(problems)}: name one (--planning-problem ID)")
-    return next(iter(problems.values())).initial_state, None
+    else:
+        pp = next(iter(problems.values()))
+    goal = getattr(pp.goal, "lanelets_of_goal_position", None) or {}
+    return pp.initial_state, None, {i for ids in goal.values() for i in ids}
 
 
 def _duration(scenario, pps, opts: ImportOptions, src: str) -> float:
@@ -361,15 +351,196 @@ def _duration(scenario, pps, opts: ImportOptions, src: str) -> float:
     return float(max(ends) * scenario.dt)
 
 
-def _speeds(ob, how: str) -> tuple[float, float]:
-    v0 = float(ob.initial_state.velocity)
-    pred = ob.prediction
-    vs = [v0]
+def _heading_of(ll, at_end: bool) -> float:
+    c = ll.center_vertices
+    d = c[-1] - c[-2] if at_end else c[1] - c[0]
+    return math.atan2(d[1], d[0])
+
+
+def _pick(net, cur, ids, forward: bool, goal: set[int], seen: set[int]):
+    """The next lanelet of the reference line among ``ids``: toward the goal, else the
+    straightest continuation of ``cur``."""
+    cands = [net.find_lanelet_by_id(i) for i in ids if i not in seen]
+    cands = [c for c in cands if c is not None]
+    if not cands:
+        return None
+    for c in cands:
+        if c.lanelet_id in goal:
+            return c
+    h = _heading_of(cur, at_end=forward)
+    return min(cands, key=lambda c: abs(float(_wrap(_heading_of(c, at_end=not forward) - h))))
+
+
+def _reference_chain(net, ego_ll, goal: set[int]) -> list:
+    """The ego's lanelet with predecessors (up to :data:`BACK` m) and successors, in
+    driving order."""
+    chain, seen = [ego_ll], {ego_ll.lanelet_id}
+    back, cur = 0.0, ego_ll
+    while back < BACK and cur.predecessor:
+        nxt = _pick(net, cur, cur.predecessor, False, goal, seen)
+        if nxt is None:
+            break
+        seen.add(nxt.lanelet_id)
+        chain.insert(0, nxt)
+        back += float(nxt.distance[-1])
+        cur = nxt
+    cur = ego_ll
+    while cur.successor:
+        nxt = _pick(net, cur, cur.successor, True, goal, seen)
+        if nxt is None:
+            break
+        seen.add(nxt.lanelet_id)
+        chain.append(nxt)
+        cur = nxt
+    return chain
+
+
+def _beside(net, ll, side: str) -> list:
+    """The same-direction lanelets beside ``ll`` on ``side`` ("left"/"right"), nearest
+    first, up to the first one running the other way (the road edge)."""
+    out, cur, seen = [], ll, {ll.lanelet_id}
+    while True:
+        adj = getattr(cur, f"adj_{side}")
+        if adj is None or not getattr(cur, f"adj_{side}_same_direction") or adj in seen:
+            return out
+        nxt = net.find_lanelet_by_id(adj)
+        if nxt is None:
+            return out
+        seen.add(adj)
+        out.append(nxt)
+        cur = nxt
+
+
+def _bounds_along(frame: RoadFrame, lanelets: list, s: np.ndarray):
+    """(right, left, present) of one lane at ``s`` [m]: its bounds' e_y [m] interpolated
+    from its lanelets' projected bound vertices, and where a lanelet of it covers s."""
+    present = np.zeros(len(s), dtype=bool)
+    rs, rd, ls, ld = [], [], [], []
+    for ll in lanelets:
+        for verts, S, D in ((ll.right_vertices, rs, rd), (ll.left_vertices, ls, ld)):
+            ss, dd = frame.project(resample_polyline(np.asarray(verts, float), step=1.0))
+            ok = np.isfinite(ss)
+            S.append(ss[ok])
+            D.append(dd[ok])
+        cs, _ = frame.project(ll.center_vertices)
+        cs = cs[np.isfinite(cs)]
+        if cs.size:
+            present |= (s >= cs.min()) & (s <= cs.max())
+    out = []
+    for S, D in ((rs, rd), (ls, ld)):
+        S, D = np.concatenate(S), np.concatenate(D)
+        if S.size < 2:
+            return np.zeros(len(s)), np.zeros(len(s)), np.zeros(len(s), dtype=bool)
+        o = np.argsort(S)
+        out.append(np.interp(s, S[o], D[o]))
+    return out[0], out[1], present
+
+
+def _profile(net, frame: RoadFrame, chain: list, s: np.ndarray, src: str):
+    """(boundaries rows right to left, lanes_left, lanes_right, lanelets per lane)."""
+    lanes: dict[int, list] = {0: list(chain)}
+    for ll in chain:
+        for sign, side in ((1, "left"), (-1, "right")):
+            for k, adj in enumerate(_beside(net, ll, side), start=1):
+                lanes.setdefault(sign * k, [])
+                if adj not in lanes[sign * k]:
+                    lanes[sign * k].append(adj)
+    n_left = max(j for j in lanes)
+    n_right = -min(j for j in lanes)
+    geo = {j: _bounds_along(frame, lls, s) for j, lls in lanes.items()}
+    rows = np.zeros((n_right + n_left + 2, len(s)))
+    r0, l0, _ = geo[0]
+    rows[n_right], rows[n_right + 1] = r0, l0
+    for j in range(1, n_left + 1):  # leftward: a missing lane collapses onto its right bound
+        _, left, present = geo[j]
+        inner = rows[n_right + j]
+        rows[n_right + j + 1] = np.where(present, np.maximum(left, inner), inner)
+    for j in range(1, n_right + 1):
+        right, _, present = geo[-j]
+        inner = rows[n_right - j + 1]
+        rows[n_right - j] = np.where(present, np.minimum(right, inner), inner)
+    return rows, n_left, n_right, lanes
+
+
+def _shape_size(shape) -> tuple[float, float]:
+    """(length, width) [m] of an obstacle's shape: a rectangle's, a circle's diameter,
+    else the extents of its vertices."""
+    if hasattr(shape, "length") and hasattr(shape, "width"):
+        return float(shape.length), float(shape.width)
+    if hasattr(shape, "radius"):
+        return 2.0 * float(shape.radius), 2.0 * float(shape.radius)
+    v = np.asarray(getattr(shape, "vertices", np.zeros((1, 2))), dtype=float)
+    ext = v.max(axis=0) - v.min(axis=0)
+    return float(ext[0]), float(ext[1])
+
+
+def _centre(shape, position: np.ndarray, orientation: float) -> np.ndarray:
+    """The centre of an obstacle's box from its reference position [m]."""
+    shift = float(getattr(shape, "origin_x_shift", 0.0) or 0.0)
+    return position - shift * np.array([math.cos(orientation), math.sin(orientation)])
+
+
+def _states_of(ob) -> list:
+    st = [ob.initial_state]
+    pred = getattr(ob, "prediction", None)
     if isinstance(pred, TrajectoryPrediction):
-        vs += [float(st.velocity) for st in pred.trajectory.state_list
-               if getattr(st, "velocity", None) is not None]
-    des = {"final": vs[-1], "mean": float(np.mean(vs)), "initial": v0}[how]
-    return v0, des
+        st += list(pred.trajectory.state_list)
+    return st
+
+
+def _recorded(ob, frame: RoadFrame, edges, t0: int, dt: float, t_end: float,
+              static: bool) -> tuple[dict | None, str]:
+    """The ``[[replay.vehicles]]`` table of obstacle ``ob`` (None: dropped) and why."""
+    length, width = _shape_size(ob.obstacle_shape)
+    length, width = min(max(length, 0.5), 30.0), min(max(width, 0.3), 4.0)
+    s_lo, s_hi = frame.s_range
+    t, pts, vel, ori = [], [], [], []
+    for st in _states_of(ob):
+        ts = getattr(st, "time_step", None)
+        p = _point(getattr(st, "position", None))
+        o = _number(getattr(st, "orientation", None))
+        if not isinstance(ts, int) or p.shape != (2,):
+            return None, "no exact position"
+        tk = (ts - t0) * dt
+        if (tk < -1e-9 and not static) or tk > t_end + 1e-9:
+            continue
+        o = 0.0 if o is None else o
+        t.append(0.0 if static else tk)
+        pts.append(_centre(ob.obstacle_shape, p, o))
+        vel.append(_number(getattr(st, "velocity", None)))
+        ori.append(o)
+        if static:
+            break
+    if not t:
+        return None, "no state in the run"
+    s, ey = frame.project(np.array(pts))
+    on = np.isfinite(s) & (s >= s_lo) & (s <= s_hi)
+    on[on] &= ((ey[on] >= np.interp(s[on], edges[0], edges[1]) - OFF_ROAD)
+               & (ey[on] <= np.interp(s[on], edges[0], edges[2]) + OFF_ROAD))
+    if not on[0]:
+        return None, "off the mapped road"
+    n = len(on) if on.all() else int(np.argmin(on))  # cut at the first state off the road
+    s, ey = s[:n], ey[:n]
+    heading = _wrap(np.array(ori[:n]) - frame.heading(s))
+    if static:
+        heading = heading * 0.0 + float(heading[0])
+    elif np.median(np.cos(heading)) < 0:
+        return None, "drives against the road"
+    v = np.array([np.nan if x is None else x for x in vel[:n]], dtype=float)
+    if static:
+        v = np.zeros(n)
+    elif np.isnan(v).any():
+        v = np.abs(np.gradient(s, np.array(t[:n]))) if n > 1 else np.zeros(n)
+    else:
+        v = v * np.cos(heading)
+    v = np.clip(v, 0.0, 70.0)
+    rec = {"id": int(ob.obstacle_id), "length": round(length, 4), "width": round(width, 4)}
+    if static:
+        rec["static"] = True
+    rec.update(t=[round(x, 6) for x in t[:n]], s=[round(float(x), 4) for x in s],
+               ey=[round(float(x), 4) for x in ey], v=[round(float(x), 4) for x in v],
+               heading=[round(float(x), 5) for x in heading])
+    return rec, ""
 
 
 def scenario_dict_from_commonroad(path: str | Path, options: ImportOptions | None = None
@@ -382,8 +553,8 @@ def scenario_dict_from_commonroad(path: str | Path, options: ImportOptions | Non
     path : str or Path
         CommonRoad XML scenario file.
     options : ImportOptions, optional
-        How to fill in what the file does not say (driver, duration, TV desired speeds,
-        ego choice, fit tolerances); default ``ImportOptions()``.
+        How to fill in what the file does not say (driver, duration, reactive replay, ego
+        choice, profile step and smoothing); default ``ImportOptions()``.
 
     Returns
     -------
@@ -400,133 +571,143 @@ def scenario_dict_from_commonroad(path: str | Path, options: ImportOptions | Non
     return _convert(path, options)[0]
 
 
-def _convert(path: str | Path, options: ImportOptions | None) -> tuple[dict, list[int]]:
-    """The scenario dict and the CommonRoad ids of its targets, in order."""
+def road_frame(path: str | Path, options: ImportOptions | None = None) -> RoadFrame:
+    """The reference line and curvilinear frame the import of ``path`` maps onto (s = 0 at
+    the ego), to map an imported scene's (s, e_y) back to the file's (x, y).
+
+    Parameters
+    ----------
+    path : str or Path
+        CommonRoad XML scenario file.
+    options : ImportOptions, optional
+        As for :func:`import_commonroad`.
+    """
+    return _convert(path, options)[1]
+
+
+def _convert(path: str | Path, options: ImportOptions | None) -> tuple[dict, RoadFrame]:
+    """The scenario dict and the road frame."""
     opts = options or ImportOptions()
     path = Path(path)
     src = str(path)
     scenario, pps = _read(path)
     net = scenario.lanelet_network
-    ego0, ego_ob_id = _ego_state(scenario, pps, opts, src)
+    ego0, ego_ob_id, goal = _ego_state(scenario, pps, opts, src)
     pos = _point(getattr(ego0, "position", None))
     v_ego = _number(getattr(ego0, "velocity", None))
     if pos.shape != (2,) or v_ego is None:
         who = "the ego" if ego_ob_id is None else f"dynamic obstacle {ego_ob_id} (the ego)"
         raise CommonRoadError(f"{src}: {who}: its initial state has no exact position and "
                               "velocity (an uncertain region or interval cannot be an ego)")
+    ori = _number(getattr(ego0, "orientation", None))
 
     # The ego's lanelet: the one containing its position whose direction matches its heading.
     ids = net.find_lanelet_by_position([pos])[0]
     if not ids:
         raise CommonRoadError(f"{src}: the ego at ({pos[0]:.2f}, {pos[1]:.2f}) m is on no "
                               "lanelet")
-    ego_lanelet = min((net.find_lanelet_by_id(i) for i in ids),
-                      key=lambda ll: np.min(np.hypot(*(ll.center_vertices - pos).T)))
+    cands = [net.find_lanelet_by_id(i) for i in ids]
 
-    chain = _lane_chain(net, ego_lanelet)
-    centre = np.vstack([chain[0].center_vertices] + [ll.center_vertices[1:] for ll in
-                                                     chain[1:]])
-    ref = _fit_reference(centre, opts.curvature_tol,
-                         f"{src}: lanelet {ego_lanelet.lanelet_id}"
-                         + (f" (with {', '.join(str(ll.lanelet_id) for ll in chain if ll is not ego_lanelet)})"  # noqa: E501
-                            if len(chain) > 1 else ""))
+    def _misfit(ll):
+        k = int(np.argmin(np.hypot(*(ll.center_vertices - pos).T)))
+        k = min(k, len(ll.center_vertices) - 2)
+        d = ll.center_vertices[k + 1] - ll.center_vertices[k]
+        against = ori is not None and math.cos(math.atan2(d[1], d[0]) - ori) < 0
+        return (against, float(np.min(np.hypot(*(ll.center_vertices - pos).T))))
+    ego_ll = min(cands, key=_misfit)
+    if _misfit(ego_ll)[0]:
+        raise CommonRoadError(f"{src}: the ego drives against lanelet {ego_ll.lanelet_id}")
 
-    # Lanes and width: the same on every segment of the ego's lane.
-    width = _width(ego_lanelet, opts.width_tol, src)
-    lanes = None
-    for seg in chain:
-        left, right = _side(net, seg, "left", src), _side(net, seg, "right", src)
-        for ll in (seg, *left, *right):
-            w = _width(ll, opts.width_tol, src)
-            if abs(w - width) > opts.width_tol:
-                raise CommonRoadError(f"{src}: lanelet {ll.lanelet_id}: width {w:.3g} m "
-                                      f"differs from the ego's lanelet {ego_lanelet.lanelet_id}"
-                                      f" ({width:.3g} m): expected one lane width")
-        if lanes is None:
-            lanes = (len(left), len(right))
-        elif lanes != (len(left), len(right)):
-            raise CommonRoadError(f"{src}: lanelet {seg.lanelet_id}: {len(left)} lanes left "
-                                  f"and {len(right)} right, but {lanes[0]} and {lanes[1]} "
-                                  f"beside lanelet {chain[0].lanelet_id}: expected the same "
-                                  "number of lanes along the road")
-    lanes_left, lanes_right = lanes
-    try:
-        road = RoadParams(lane_width=width, lanes_left=lanes_left, lanes_right=lanes_right,
-                          curvature=ref.kappa)
-    except ValueError as e:
-        raise CommonRoadError(f"{src}: lanelet {ego_lanelet.lanelet_id}: {e}") from None
-
-    ref = ref.at(pos)
-    _, ey_ego = ref.project(pos)
-    s_ego = 0.0
-    if abs(ey_ego) > _EGO_LATERAL_TOL:
+    chain = _reference_chain(net, ego_ll, goal)
+    names = ", ".join(str(ll.lanelet_id) for ll in chain)
+    where = f"{src}: lanelets {names}" if len(chain) > 1 else f"{src}: lanelet {names}"
+    centre = np.vstack([chain[0].center_vertices]
+                       + [ll.center_vertices[1:] for ll in chain[1:]])
+    frame = RoadFrame(centre, opts.smoothing, where)
+    _, ey_ego = frame.at(pos)
+    if not (math.isfinite(ey_ego) and abs(ey_ego) <= opts.ego_lateral_tol):
         raise CommonRoadError(f"{src}: the ego is {ey_ego:.2f} m off the centre line of "
-                              f"lanelet {ego_lanelet.lanelet_id}: expected it within "
-                              f"{_EGO_LATERAL_TOL} m (steerguard starts the EV on its lane "
-                              "centre)")
-    s_lo, _ = ref.project(centre[0])
-    s_hi, _ = ref.project(centre[-1])
-    ori = getattr(ego0, "orientation", None)
-    if ori is not None and math.cos(float(ori) - ref.heading(s_ego)) < 0:
-        raise CommonRoadError(f"{src}: the ego drives against lanelet "
-                              f"{ego_lanelet.lanelet_id}")
+                              f"lanelet {ego_ll.lanelet_id}: expected it within "
+                              f"{opts.ego_lateral_tol} m (steerguard starts the EV on its "
+                              "lane centre)")
 
-    targets, tv_ids = [], []
-    if scenario.static_obstacles:
-        raise CommonRoadError(f"{src}: static obstacle {scenario.static_obstacles[0].obstacle_id}"
-                              ": cannot map static obstacles (steerguard's TVs move): expected "
-                              "dynamic cars only")
-    for ob in sorted(scenario.dynamic_obstacles, key=lambda o: o.obstacle_id):
+    drv = opts.driver or DEFAULT_DRIVER
+    s_lo, s_hi = frame.s_range
+    s_lo = max(s_lo, -BACK)
+    duration = _duration(scenario, pps, opts, src)
+    if opts.duration is None:  # the manoeuvre and a settling time, on the mapped road
+        if drv.maneuver == "lane-change":
+            duration = max(duration, drv.start + drv.duration + _SETTLE)
+        duration = min(duration, max((s_hi - _END_MARGIN) / max(v_ego, 1e-6), 0.0))
+    reach = v_ego * duration + _END_MARGIN + _VIEW  # the EV's run, the sensors' view ahead
+    s_end = min(s_hi, reach)
+    n = max(2, int(math.floor((s_end - s_lo) / opts.step)) + 1)
+    s_grid = s_lo + opts.step * np.arange(n)
+    rows, n_left, n_right, lanes = _profile(net, frame, chain, s_grid, src)
+    kappa = frame.curvature(s_grid)
+
+    # The lane change needs a same-direction lane beside the ego.
+    j0 = int(np.argmin(np.abs(s_grid)))
+    width = rows[1:, j0] - rows[:-1, j0]
+    has_left = n_left >= 1 and width[n_right + 1] >= _MIN_LANE
+    has_right = n_right >= 1 and width[n_right - 1] >= _MIN_LANE
+    if not (has_left or has_right):
+        why = []
+        for side in ("left", "right"):
+            adj = getattr(ego_ll, f"adj_{side}")
+            if adj is not None and not getattr(ego_ll, f"adj_{side}_same_direction"):
+                why.append(f"lanelet {adj} on its {side} runs the other way")
+        raise CommonRoadError(f"{src}: the ego's lanelet {ego_ll.lanelet_id} has no "
+                              "same-direction lane beside it"
+                              + (f" ({'; '.join(why)})" if why else "")
+                              + ": steerguard's lane change needs a lane to change into")
+    ego_w = ego_ll.left_vertices - ego_ll.right_vertices
+    lane_width = float(np.mean(np.hypot(*ego_w.T)))
+
+    # Recorded traffic.
+    edges = (s_grid, rows[0], rows[-1])
+    t0 = int(getattr(ego0, "time_step", 0) or 0)
+    vehicles, dropped = [], []
+    obstacles = [(ob, False) for ob in scenario.dynamic_obstacles] + \
+                [(ob, True) for ob in scenario.static_obstacles]
+    for ob, static in sorted(obstacles, key=lambda o: o[0].obstacle_id):
         if ob.obstacle_id == ego_ob_id:
             continue
         st = ob.initial_state
         p = _point(getattr(st, "position", None))
-        if (ego_ob_id is None and p.shape == (2,) and st.time_step == ego0.time_step
+        if (not static and ego_ob_id is None and p.shape == (2,)
+                and getattr(st, "time_step", None) == t0
                 and np.hypot(*(p - pos)) < _EGO_SAME_AS_OBSTACLE):
             continue  # the ego's own trajectory record (as export_run writes it)
-        if ob.obstacle_type != ObstacleType.CAR:
-            raise CommonRoadError(f"{src}: dynamic obstacle {ob.obstacle_id}: type "
-                                  f"{ob.obstacle_type.value!r}: expected 'car' (steerguard's "
-                                  "TVs are cars)")
-        if p.shape != (2,) or getattr(st, "velocity", None) is None:
-            raise CommonRoadError(f"{src}: dynamic obstacle {ob.obstacle_id}: expected an "
-                                  "exact initial position and velocity")
-        s, ey = ref.project(p)
-        lane = lane_of(road, ey)
-        if not (-lanes_right <= lane <= lanes_left) or not (s_lo <= s <= s_hi):
-            raise CommonRoadError(f"{src}: dynamic obstacle {ob.obstacle_id} at "
-                                  f"({p[0]:.2f}, {p[1]:.2f}) m is not on the lanelets of the "
-                                  f"ego's road (s = {s - s_ego:.1f} m, e_y = {ey:.2f} m from "
-                                  "the ego)")
-        o = getattr(st, "orientation", None)
-        if o is not None and math.cos(float(o) - ref.heading(s)) < 0:
-            raise CommonRoadError(f"{src}: dynamic obstacle {ob.obstacle_id} drives against "
-                                  "the lane direction: expected same-direction traffic")
-        v0, v_des = _speeds(ob, opts.desired_speed)
-        # Rounded to the file's 0.1 mm precision (the writer's default), for a readable TOML.
-        targets.append({"lane": lane, "gap": round(s - s_ego, 4), "speed": round(v0, 4),
-                        "desired_speed": round(max(v_des, 0.1), 4), "reacts": opts.reacts})
-        tv_ids.append(ob.obstacle_id)
+        rec, why = _recorded(ob, frame, edges, t0, scenario.dt, duration, static)
+        if rec is None:
+            dropped.append(f"{ob.obstacle_id} ({why})")
+        else:
+            vehicles.append(rec)
 
-    drv = opts.driver
+    if opts.driver is None:
+        drv = replace(DEFAULT_DRIVER, direction="left" if has_left else "right")
     driver = {"maneuver": drv.maneuver, "behaviour": drv.behaviour}
     if drv.maneuver == "lane-change":
         driver.update(direction=drv.direction, start=drv.start, duration=drv.duration)
-    name = path.stem
     d = {
-        "name": name,
-        "description": (f"Imported from CommonRoad {path.name} ({scenario.scenario_id}); "
-                        f"targets = obstacles {tv_ids}; driver manoeuvre from the import "
-                        "options"),
-        "duration": _duration(scenario, pps, opts, src),
-        "road": {"lane_width": round(road.lane_width, 4), "lanes_left": road.lanes_left,
-                 "lanes_right": road.lanes_right, "curvature": float(f"{road.curvature:.5g}")},
+        "name": path.stem,
+        "description": (f"Imported from CommonRoad {path.name} ({scenario.scenario_id}): "
+                        f"{len(vehicles)} recorded vehicles replayed"
+                        + (f"; dropped: {', '.join(dropped)}" if dropped else "")
+                        + "; driver manoeuvre from the import options"),
+        "duration": round(duration, 4),
+        "road": {"lane_width": round(lane_width, 4), "lanes_left": n_left,
+                 "lanes_right": n_right, "curvature": 0.0,
+                 "profile": {"s": [round(float(x), 4) for x in s_grid],
+                             "kappa": [float(f"{k:.6g}") for k in kappa],
+                             "boundaries": [[round(float(x), 4) for x in r] for r in rows]}},
         "ego": {"speed": round(v_ego, 4)},
         "driver": driver,
-        "targets": targets,
+        "replay": {"reactive": opts.reactive, "vehicles": vehicles},
         "controller": {"kind": opts.controller},
     }
-    return d, tv_ids
+    return d, frame
 
 
 def import_commonroad(path: str | Path, out: str | Path,
@@ -553,20 +734,19 @@ def import_commonroad(path: str | Path, out: str | Path,
     CommonRoadError
         For what cannot be mapped (naming the file and the element id).
     ScenarioError
-        When the mapped scenario breaks steerguard's schema (e.g. overlapping cars); the
-        message names the TOML key and, for a target, the CommonRoad obstacle id.
+        When the mapped scenario breaks steerguard's schema (e.g. the ego's speed); the
+        message names the TOML key.
     """
     opts = options or ImportOptions()
-    d, tv_ids = _convert(path, opts)
+    d, _ = _convert(path, opts)
     out = Path(out)
     header = (f"# Imported by `steerguard commonroad import` from {Path(path).name}.\n"
               "# CommonRoad has no driver manoeuvre: [driver] comes from the import options.\n"
-              f"# desired_speed of each target: its {_DESIRED_TEXT[opts.desired_speed]}.\n")
+              "# [replay]: the recorded vehicles along the reference line, replayed.\n")
     try:  # validate before anything is written: a refused import leaves no file
         scenario_from_dict(d, str(out))
     except ScenarioError as e:
-        raise ScenarioError(f"{e} (from {path}; targets.i is the i-th of obstacles "
-                            f"{tv_ids})") from None
+        raise ScenarioError(f"{e} (from {path})") from None
     out.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(out, header + tomli_w.dumps(d))
     return read_scenario(out)

@@ -58,6 +58,19 @@ Schema (units SI; every key not marked *required* is optional; unknown keys are 
     solver_fail_rate = 0.05    # probability that a solve is made to fail
     eps_gain = 0.8             # the EPS applies this fraction of the command (0..1.5)
     tv_late = 1.0              # s, TVs are invisible to the sensors for the first tv_late s
+    [replay]                   # ReplayParams: recorded traffic, replayed (sim.replay);
+    reactive = false           #   not with [[targets]]; true: a vehicle the EV's body
+                               #   enters the lane of, ahead of it, is driven by the IDM
+    [[replay.vehicles]]        # RecordedVehicle, any number
+    id = 31                    # required, int, unique (the source's id)
+    length = 4.8               # required, m
+    width = 1.9                # required, m
+    static = false             # a static obstacle: one sample, never moves
+    t = [0.0, 0.1]             # required, s, strictly increasing
+    s = [12.0, 14.5]           # required, m along the reference line
+    ey = [3.5, 3.5]            # required, m, positive to the left
+    v = [25.0, 25.0]           # required, m/s along the road
+    heading = [0.0, 0.0]       # rad relative to the reference line (optional)
 
 Errors are :class:`ScenarioError` (a ``ValueError``) with the file, the key and what was
 expected, e.g. ``paper.toml: targets.0.lane = 2: expected an existing lane (-0 .. 1)``.
@@ -84,6 +97,8 @@ from ..params import (
     MonitorParams,
     MPCParams,
     PlantParams,
+    RecordedVehicle,
+    ReplayParams,
     RoadParams,
     RobotParams,
     SafetyParams,
@@ -167,6 +182,8 @@ class Scenario:
     robot: RobotParams | None = None
     """A steering robot's profile as the driver's lane-change intent ([robot]; None: the
     driver's own sine)."""
+    replay: ReplayParams | None = None
+    """Recorded traffic replayed along the road ([replay]; None: none)."""
     description: str = ""
     """One line on what the scenario shows."""
     source: str = ""
@@ -228,6 +245,9 @@ class Scenario:
                 if o.lane == t.lane and abs(o.gap - t.gap) < self.vehicle.length:
                     raise ScenarioError(f"{src}: targets.{i}.gap = {t.gap}: overlaps "
                                         f"targets.{j}; expected at least a car length apart")
+        if self.replay is not None and self.replay.vehicles and self.targets:
+            raise ScenarioError(f"{src}: replay.vehicles: with [[targets]]: expected either "
+                                "recorded vehicles or IDM targets, not both")
         d = self.driver
         if self.robot is not None and d.maneuver != "lane-change":
             raise ScenarioError(f"{src}: robot: expected a [driver] lane change "
@@ -288,7 +308,7 @@ def _build(cls: type, table: Any, src: str, prefix: str, required: tuple[str, ..
 
 
 _TOP = {"name", "duration", "description", "ego", "driver", "targets", "controller", "robot",
-        *(s for s, _ in _PARAM_SECTIONS)}
+        "replay", *(s for s, _ in _PARAM_SECTIONS)}
 
 
 def check_top(d: Any, src: str, allowed, required: tuple[str, ...],
@@ -389,11 +409,49 @@ def scenario_from_dict(d: dict, source: str = "<dict>") -> Scenario:
     params = {sec: _build(cls, _with_profile(cls, d.get(sec, {}), src), src, sec)
               for sec, cls in _PARAM_SECTIONS}
     robot = _build(RobotParams, d["robot"], src, "robot") if "robot" in d else None
+    replay = _replay(d["replay"], src) if "replay" in d else None
     return Scenario(name=name, duration=duration, ego_speed=speed, driver=driver,
                     driver_model=driver_model, targets=targets, controller=kind,
                     identify=identify, prediction=prediction, probe=probe, robot=robot,
+                    replay=replay,
                     description=description, source=src,
                     **params)
+
+
+_SAMPLED = ("t", "s", "ey", "v", "heading")
+
+
+def _replay(table: Any, src: str) -> ReplayParams:
+    """The ``[replay]`` table: recorded vehicles, each a :class:`RecordedVehicle`."""
+    check_top(table, src, ("reactive", "vehicles"), (), ScenarioError, "replay")
+    reactive = _coerce(src, "replay.reactive", table.get("reactive", False), bool)
+    raw = table.get("vehicles", [])
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{src}: replay.vehicles: expected an array of tables "
+                            "[[replay.vehicles]]")
+    names = [f.name for f in fields(RecordedVehicle)]
+    vehicles = []
+    for i, v in enumerate(raw):
+        key = f"replay.vehicles.{i}"
+        check_top(v, src, names, ("id", "length", "width", "t", "s", "ey", "v"),
+                  ScenarioError, key)
+        kw = {}
+        for k, x in v.items():
+            if k in _SAMPLED:
+                if not isinstance(x, list) or not all(
+                        isinstance(e, (int, float)) and not isinstance(e, bool) for e in x):
+                    raise ScenarioError(f"{src}: {key}.{k}: expected an array of numbers")
+                kw[k] = tuple(float(e) for e in x)
+            else:
+                kw[k] = _coerce(src, f"{key}.{k}", x, {"id": int, "static": bool}.get(k, float))
+        try:
+            vehicles.append(RecordedVehicle(**kw))
+        except ValueError as e:
+            raise ScenarioError(f"{src}: {key}: {e}") from None
+    try:
+        return ReplayParams(vehicles=tuple(vehicles), reactive=reactive)
+    except ValueError as e:
+        raise ScenarioError(f"{src}: replay: {e}") from None
 
 
 def _with_profile(cls: type, table: Any, src: str) -> Any:
@@ -500,6 +558,11 @@ def scenario_to_dict(sc: Scenario) -> dict:
         out[sec] = _table(getattr(sc, sec))
     if sc.robot is not None:  # written only when set, so older files round-trip unchanged
         out["robot"] = _table(sc.robot)
+    if sc.replay is not None:  # likewise
+        out["replay"] = {"reactive": sc.replay.reactive, "vehicles": [
+            {k: (list(x) if isinstance(x, tuple) else x)
+             for k, x in dataclasses.asdict(v).items() if x != ()}
+            for v in sc.replay.vehicles]}
     return out
 
 

@@ -1,0 +1,197 @@
+"""Recorded traffic replayed along the road: the vehicles of a scene (``[replay]``, e.g. a
+CommonRoad recording imported by :mod:`steerguard.adapters.commonroad`) at their recorded
+arc length s, lateral position e_y, speed along the road and heading, each with its own
+length and width.
+
+Between two samples a vehicle's state is interpolated linearly in time. Before its first
+sample and after its last one (a recording shorter than the run, or a vehicle that enters
+or leaves the scene) it keeps its first or last lateral position and speed, its s moving
+at that speed: the recording's own vehicles go on as they were going. A static obstacle
+stands at its one sample.
+
+Reactive mode (``[replay] reactive = true``): when the EV's body enters a lane (a lane its
+body did not touch at the previous step), every replayed vehicle of that lane behind the
+EV leaves the recording and is driven from its state there by the IDM (8): it keeps its
+lateral position, its desired speed is its speed then, and its leader is the nearest
+vehicle ahead in its lane or the EV, bumper to bumper. It advances along the reference
+line at v / (1 - kappa e_y), the factor of (1f) at e_psi = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..models.idm import idm_accel
+from ..params import IDMParams, ReplayParams, RoadParams, VehicleParams
+from ..road import body_lanes, curvature_at, lane_of
+
+__all__ = ["ReplayTraffic"]
+
+
+class ReplayTraffic:
+    """The recorded vehicles of a scene, replayed (the interface of
+    :class:`~steerguard.sim.traffic.Traffic`).
+
+    Parameters
+    ----------
+    replay : ReplayParams
+        The recorded vehicles (times [s], s [m], e_y [m], speeds [m/s], sizes [m]) and
+        whether the replay is reactive.
+    road : RoadParams
+        The road: lanes along s (lane membership) and curvature [1/m].
+    vehicle : VehicleParams
+        The EV's size (its body's lanes, its length in an IDM gap) [m].
+    idm : IDMParams
+        IDM parameters of the vehicles in reactive mode.
+    ev_s0 : float, optional
+        The EV's arc length at t = 0 [m]; the recorded s are from the EV's start, so this
+        shifts them.
+    """
+
+    def __init__(self, replay: ReplayParams, road: RoadParams, vehicle: VehicleParams,
+                 idm: IDMParams, ev_s0: float = 0.0) -> None:
+        self.replay, self.road, self.vehicle, self.idm = replay, road, vehicle, idm
+        vs = replay.vehicles
+        self.ids = np.array([v.id for v in vs], dtype=int)
+        """The vehicles' ids in their source [-]."""
+        self.length = np.array([v.length for v in vs], dtype=float)
+        """Body lengths [m]."""
+        self.width = np.array([v.width for v in vs], dtype=float)
+        """Body widths [m]."""
+        self.static = np.array([v.static for v in vs], dtype=bool)
+        """Which are static obstacles [-]."""
+        # One time axis for all: the union of the sample times; every vehicle's s, e_y, v
+        # and heading filled in at each (extrapolated outside its own samples).
+        T = np.unique(np.concatenate([np.asarray(v.t, dtype=float) for v in vs])) if vs \
+            else np.zeros(1)
+        self._T = T
+        n = len(vs)
+        S, EY, V, H = (np.zeros((len(T), n)) for _ in range(4))
+        for i, v in enumerate(vs):
+            t = np.asarray(v.t, dtype=float)
+            s, ey, sp = (np.asarray(a, dtype=float) for a in (v.s, v.ey, v.v))
+            h = np.asarray(v.heading, dtype=float) if v.heading else np.zeros(len(t))
+            S[:, i] = np.interp(T, t, s)
+            before, after = T < t[0], T > t[-1]
+            S[before, i] = s[0] + sp[0] * (T[before] - t[0])
+            S[after, i] = s[-1] + sp[-1] * (T[after] - t[-1])
+            EY[:, i] = np.interp(T, t, ey)
+            V[:, i] = np.interp(T, t, sp)
+            H[:, i] = np.interp(T, t, h)
+        self._S, self._EY, self._V, self._H = S + ev_s0, EY, V, H
+        self.reset()
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return len(self.ids)
+
+    def reset(self) -> None:
+        """Back to t = 0: every vehicle on its recording."""
+        self._k = 0
+        self._t = 0.0
+        self.idm_driven = np.zeros(self.n, dtype=bool)
+        """Which vehicles have left the recording for the IDM (reactive mode) [-]."""
+        self._v_des = np.zeros(self.n)
+        self._ev_lanes: set[int] | None = None
+        self._set_recorded()
+
+    def _set_recorded(self) -> None:
+        """s, e_y, v, heading of the vehicles still on their recording, at ``self._t``."""
+        T, t = self._T, self._t
+        if len(T) == 1:
+            j, w, dt_out = 0, 0.0, t - T[0]
+        elif t >= T[-1]:
+            j, w, dt_out = len(T) - 2, 1.0, t - T[-1]
+        elif t <= T[0]:
+            j, w, dt_out = 0, 0.0, t - T[0]
+        else:
+            j = int(np.searchsorted(T, t, side="right")) - 1
+            w, dt_out = (t - T[j]) / (T[j + 1] - T[j]), 0.0
+        k = min(j + 1, len(T) - 1)
+        s = (1.0 - w) * self._S[j] + w * self._S[k]
+        ey = (1.0 - w) * self._EY[j] + w * self._EY[k]
+        v = (1.0 - w) * self._V[j] + w * self._V[k]
+        h = (1.0 - w) * self._H[j] + w * self._H[k]
+        s = s + np.where(self.static, 0.0, v * dt_out)  # beyond the time axis: at its speed
+        if self.idm_driven.any():
+            keep = self.idm_driven
+            s[keep], ey[keep], v[keep], h[keep] = (self.s[keep], self.ey[keep], self.v[keep],
+                                                   0.0)
+        self.s, self.ey, self.v, self.heading = s, ey, v, h
+        self._lane: np.ndarray | None = None
+
+    @property
+    def lane(self) -> np.ndarray:
+        """Lane of each vehicle's centre now [-] (``road.lane_of`` at its s)."""
+        if self._lane is None:
+            self._lane = np.array([lane_of(self.road, float(e), float(s))
+                                   for e, s in zip(self.ey, self.s, strict=True)], dtype=int)
+        return self._lane
+
+    def step(self, dt: float, ev_s: float, ev_ey: float, ev_v: float) -> None:
+        """Advance every vehicle by ``dt`` [s]: the recorded ones along their recording, in
+        reactive mode those behind the EV in a lane its body enters by the IDM.
+
+        Parameters
+        ----------
+        dt : float
+            Time step [s].
+        ev_s : float
+            EV arc length [m].
+        ev_ey : float
+            EV lateral offset [m], positive to the left.
+        ev_v : float
+            EV speed along the road [m/s].
+        """
+        if self.n == 0:
+            return
+        if self.replay.reactive:
+            self._react(ev_s, ev_ey)
+        s_idm, v_idm = self.s, self.v
+        driven = self.idm_driven
+        if driven.any():
+            s_idm, v_idm = self._idm_step(dt, ev_s, ev_ey, ev_v)
+        self._k += 1
+        self._t = self._k * dt
+        self._set_recorded()
+        if driven.any():
+            self.s = np.where(driven, s_idm, self.s)
+            self.v = np.where(driven, v_idm, self.v)
+
+    def _react(self, ev_s: float, ev_ey: float) -> None:
+        """Hand the vehicles behind the EV in a lane its body enters now to the IDM."""
+        lanes = body_lanes(self.road, self.vehicle, ev_ey, ev_s)
+        entered = lanes - self._ev_lanes if self._ev_lanes is not None else set()
+        self._ev_lanes = lanes
+        if not entered:
+            return
+        take = (~self.idm_driven & ~self.static & (self.s < ev_s)
+                & np.isin(self.lane, sorted(entered)))
+        if take.any():
+            self.idm_driven |= take
+            self._v_des[take] = np.maximum(self.v[take], 0.1)
+
+    def _idm_step(self, dt: float, ev_s: float, ev_ey: float, ev_v: float):
+        """(s, v) after ``dt`` [s] of the IDM-driven vehicles (semi-implicit Euler)."""
+        lane, s, v, L = self.lane, self.s, self.v, self.length
+        ev_lanes = body_lanes(self.road, self.vehicle, ev_ey, ev_s)
+        idx = np.flatnonzero(self.idm_driven)
+        gap = np.full(idx.size, np.inf)
+        v_lead = v[idx].copy()
+        for m, i in enumerate(idx):
+            ahead = (lane == lane[i]) & (s > s[i])
+            if ahead.any():
+                g = s[ahead] - s[i] - 0.5 * (L[ahead] + L[i])
+                j = int(np.argmin(g))
+                gap[m], v_lead[m] = g[j], v[ahead][j]
+            if lane[i] in ev_lanes and ev_s > s[i]:
+                g_ev = ev_s - s[i] - 0.5 * (self.vehicle.length + L[i])
+                if g_ev < gap[m]:
+                    gap[m], v_lead[m] = g_ev, ev_v
+        a = idm_accel(v[idx], self._v_des[idx], gap, v_lead, self.idm)  # (8a)
+        s_new, v_new = s.copy(), v.copy()
+        v_new[idx] = np.maximum(v[idx] + dt * a, 0.0)
+        kappa = np.array([curvature_at(self.road, float(x)) for x in s[idx]])
+        s_new[idx] = s[idx] + dt * v_new[idx] / (1.0 - kappa * self.ey[idx])  # (1f)
+        return s_new, v_new
