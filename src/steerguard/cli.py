@@ -327,11 +327,11 @@ def cmd_commonroad(args) -> int:
             return 0
         drv = dict(maneuver=args.maneuver, behaviour=args.behaviour)
         if args.maneuver == "lane-change":
-            drv.update(direction=args.direction, start=args.start,
+            drv.update(direction=args.direction or "left", start=args.start,
                        duration=args.change_duration)
         opts = cr.ImportOptions(driver=DriverParams(**drv), duration=args.duration,
-                                desired_speed=args.desired_speed, reacts=not args.no_react,
-                                ego_obstacle=args.ego_obstacle,
+                                auto_direction=args.direction is None,
+                                reactive=args.reactive, ego_obstacle=args.ego_obstacle,
                                 planning_problem=args.planning_problem,
                                 controller=args.controller or "rti")
         sc = cr.import_commonroad(args.source, args.out, opts)
@@ -339,9 +339,12 @@ def cmd_commonroad(args) -> int:
         raise _UsageError(str(e)) from None
     except (ScenarioError, ValueError) as e:  # CommonRoadError is a ValueError
         raise _UsageError(str(e)) from None
-    print(f"{args.source} -> {args.out}: {sc.name}, {len(sc.targets)} targets, "
-          f"{sc.road.lanes_left} lanes left, {sc.road.lanes_right} right, curvature "
-          f"{sc.road.curvature:.4g} 1/m; driver {sc.driver.maneuver} (from the options)")
+    n_rec = len(sc.replay.vehicles) if sc.replay is not None else 0
+    side = f" {sc.driver.direction}" if sc.driver.maneuver == "lane-change" else ""
+    print(f"{args.source} -> {args.out}: {sc.name}, {n_rec} recorded vehicles, "
+          f"{sc.road.lanes_left} lanes left, {sc.road.lanes_right} right, "
+          f"{len(sc.road.profile.s) if sc.road.profile else 0} road samples along s; "
+          f"driver {sc.driver.maneuver}{side} (from the options)")
     return 0
 
 
@@ -349,8 +352,8 @@ def _add_commonroad(sub) -> None:
     p = sub.add_parser("commonroad", help="CommonRoad scenarios: import FILE.xml or export "
                                           "RUNDIR (extra commonroad)",
                        description="`import FILE.xml --out FILE.toml`: a CommonRoad scenario "
-                                   "(straight or constant-curvature same-direction lanes, "
-                                   "cars) as a steerguard scenario; the driver manoeuvre is "
+                                   "(the road along the ego's lanes, its recorded traffic "
+                                   "replayed) as a steerguard scenario; the driver manoeuvre is "
                                    "not in CommonRoad and comes from the options below. "
                                    "`export RUNDIR --out FILE.xml`: a run as a CommonRoad "
                                    "scenario with the EV's and the TVs' trajectories. Needs "
@@ -360,10 +363,12 @@ def _add_commonroad(sub) -> None:
                    help="import: a CommonRoad .xml file; export: a run folder")
     p.add_argument("--out", metavar="FILE", required=True,
                    help="import: the .toml to write; export: the .xml to write")
-    g = p.add_argument_group("import: the driver (default: compliant lane change left at "
-                             "2 s over 5 s)")
+    g = p.add_argument_group("import: the driver (default: compliant lane change at 2 s "
+                             "over 5 s, to a side with a lane)")
     g.add_argument("--maneuver", choices=("lane-change", "keep-lane"), default="lane-change")
-    g.add_argument("--direction", choices=("left", "right"), default="left")
+    g.add_argument("--direction", choices=("left", "right"), default=None,
+                   help="lane-change side (default: left, or right where the ego has no "
+                        "same-direction lane on its left)")
     g.add_argument("--start", type=float, default=2.0, help="lane-change start [s]")
     g.add_argument("--change-duration", type=float, default=5.0,
                    help="lane-change duration [s]")
@@ -371,12 +376,11 @@ def _add_commonroad(sub) -> None:
     g = p.add_argument_group("import: the rest")
     g.add_argument("--duration", type=float, default=None,
                    help="simulated time [s] (default: the goal's time interval end, else the "
-                        "longest obstacle prediction)")
-    g.add_argument("--desired-speed", choices=("final", "mean", "initial"), default="final",
-                   help="each TV's IDM desired speed: its final predicted (default), mean or "
-                        "initial velocity")
-    g.add_argument("--no-react", action="store_true",
-                   help="TVs do not brake for the EV (default: they do)")
+                        "longest obstacle prediction; at least the lane change and 2 s, at "
+                        "most what the mapped road allows)")
+    g.add_argument("--reactive", action="store_true",
+                   help="replay each vehicle until the EV's body enters its lane ahead of "
+                        "it, then drive it by the IDM (default: replay as recorded)")
     g.add_argument("--ego-obstacle", type=int, default=None, metavar="ID",
                    help="use this dynamic obstacle as the ego (for files without a planning "
                         "problem)")

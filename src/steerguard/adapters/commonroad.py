@@ -142,9 +142,11 @@ class ImportOptions:
     Attributes are validated on construction (``ValueError`` naming the field).
     """
 
-    driver: DriverParams | None = None
-    """The simulated driver and his manoeuvre (CommonRoad has none); None:
-    :data:`DEFAULT_DRIVER`, to the right where the ego has no lane on its left [-]."""
+    driver: DriverParams = DEFAULT_DRIVER
+    """The simulated driver and his manoeuvre (CommonRoad has none) [-]."""
+    auto_direction: bool = True
+    """Whether a lane change toward a side where the ego has no same-direction lane goes
+    to the other side instead [-] (False: the scenario is refused there)."""
     duration: float | None = None
     """Simulated time [s]; None: the goal's time interval end, else the longest prediction
     (at most what the mapped road allows at the ego's speed)."""
@@ -631,7 +633,7 @@ def _convert(path: str | Path, options: ImportOptions | None) -> tuple[dict, Roa
                               f"{opts.ego_lateral_tol} m (steerguard starts the EV on its "
                               "lane centre)")
 
-    drv = opts.driver or DEFAULT_DRIVER
+    drv = opts.driver
     s_lo, s_hi = frame.s_range
     s_lo = max(s_lo, -BACK)
     duration = _duration(scenario, pps, opts, src)
@@ -685,8 +687,9 @@ def _convert(path: str | Path, options: ImportOptions | None) -> tuple[dict, Roa
         else:
             vehicles.append(rec)
 
-    if opts.driver is None:
-        drv = replace(DEFAULT_DRIVER, direction="left" if has_left else "right")
+    if opts.auto_direction and drv.maneuver == "lane-change" and not (
+            has_left if drv.direction == "left" else has_right):
+        drv = replace(drv, direction="right" if drv.direction == "left" else "left")
     driver = {"maneuver": drv.maneuver, "behaviour": drv.behaviour}
     if drv.maneuver == "lane-change":
         driver.update(direction=drv.direction, start=drv.start, duration=drv.duration)

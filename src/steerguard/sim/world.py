@@ -25,6 +25,7 @@ from ..state import Observation, X
 from .driver import DriverModel, build_driver
 from .eps import EPS
 from .plant import Plant
+from .replay import ReplayTraffic
 from .sensors import Sensors
 from .traffic import Traffic
 
@@ -100,6 +101,8 @@ class World:
         s0 = float(self._x0[X.S])
         self.traffic = (Traffic(sc.targets, sc.road, sc.vehicle, sc.idm, ev_s0=s0)
                         if traffic is None else traffic(sc, s0))
+        if traffic is None and sc.replay is not None:  # recorded vehicles, replayed
+            self.traffic = ReplayTraffic(sc.replay, sc.road, sc.vehicle, sc.idm, ev_s0=s0)
         self.sensors = Sensors(sc.faults, self.dt)
         self.eps = EPS(SafetyMonitor(sc.monitor), sc.faults.eps_gain)
         # A delayed sample needs every step's measurement.
