@@ -166,19 +166,22 @@ def test_export_writes_lanelets_tvs_and_the_ev(paper_run):
     assert init.velocity == pytest.approx(sc.ego_speed, abs=1e-3)
 
 
+def _rec(d, i=0):
+    return d["replay"]["vehicles"][i]
+
+
 def test_round_trip_paper_assisted_same_outcome(paper_run):
-    sc, _, before, xml, root = paper_run
-    # A TV that brakes for the EV in the run carries that into its final (and mean) logged
-    # speed; the run's TVs had their initial speed as desired speed (steerguard's default).
-    opts = ImportOptions(driver=sc.driver, desired_speed="initial")
-    sc2 = import_commonroad(xml, root / "paper.toml", opts)
-    assert sc2.road == sc.road
+    sc, log, before, xml, root = paper_run
+    sc2 = import_commonroad(xml, root / "paper.toml", ImportOptions(driver=sc.driver))
+    assert (sc2.road.lanes_left, sc2.road.lanes_right) == (sc.road.lanes_left,
+                                                           sc.road.lanes_right)
+    assert sc2.road.lane_width == pytest.approx(sc.road.lane_width, abs=1e-3)
+    assert max(map(abs, sc2.road.profile.kappa)) < 1e-6
     assert sc2.ego_speed == pytest.approx(sc.ego_speed, abs=1e-3)
     assert sc2.duration == pytest.approx(sc.duration)
-    (t,), (t0,) = sc2.targets, sc.targets
-    assert (t.lane, t.reacts) == (t0.lane, t0.reacts)
-    assert t.gap == pytest.approx(t0.gap, abs=1e-3)
-    assert t.speed == t.desired_speed == pytest.approx(t0.speed, abs=1e-3)
+    (v,) = sc2.replay.vehicles  # the TV, replayed as it drove in the run
+    assert v.s[0] == pytest.approx(sc.targets[0].gap, abs=1e-3)
+    assert v.ey[0] == pytest.approx(sc.targets[0].lane * sc.road.lane_width, abs=1e-3)
     after = summarize(run_scenario(sc2))
     assert after["collision"] == before["collision"] is False
     assert after["lane_change_completed"] == before["lane_change_completed"]
@@ -187,12 +190,14 @@ def test_round_trip_paper_assisted_same_outcome(paper_run):
     assert abs(after["intervention_start_s"] - before["intervention_start_s"]) <= 0.2
 
 
-def test_default_desired_speed_is_the_final_predicted_speed(paper_run):
+def test_the_recorded_trajectory_is_the_logged_one(paper_run):
     _, log, _, xml, _ = paper_run
     d = scenario_dict_from_commonroad(xml)
-    (t,) = d["targets"]
-    assert t["speed"] == pytest.approx(log.tv_v[0, 0], abs=1e-3)
-    assert t["desired_speed"] == pytest.approx(log.tv_v[120 * 10, 0], abs=1e-3)
+    v = _rec(d)
+    assert len(v["t"]) == 121 and v["t"][-1] == pytest.approx(12.0)
+    for k in (0, 40, 120):
+        assert v["s"][k] == pytest.approx(log.tv_s[10 * k, 0] - log.column("s")[0], abs=2e-3)
+        assert v["v"][k] == pytest.approx(log.tv_v[10 * k, 0], abs=1e-3)
     assert d["driver"] == {"maneuver": "lane-change", "behaviour": "compliant",
                            "direction": "left", "start": 2.0, "duration": 5.0}
 
@@ -210,11 +215,14 @@ def test_round_trip_curved_road_geometry(tmp_path):
     dx, dy = st.position - np.array([0.0, R])
     assert math.hypot(dx, dy) == pytest.approx(R - log.column("ey")[10 * k], abs=1e-3)
     assert math.atan2(dx, -dy) == pytest.approx(log.column("s")[10 * k] / R, abs=1e-5)
-    d = scenario_dict_from_commonroad(xml, ImportOptions(desired_speed="initial"))
-    assert d["road"]["curvature"] == pytest.approx(sc.road.curvature, rel=1e-4)
+    d = scenario_dict_from_commonroad(xml)
+    prof = d["road"]["profile"]
+    inner = [k for s, k in zip(prof["s"], prof["kappa"], strict=True) if -20 < s < 100]
+    assert np.allclose(inner, sc.road.curvature, rtol=0.02)
     assert d["road"]["lane_width"] == pytest.approx(sc.road.lane_width, abs=1e-3)
-    assert d["targets"][0]["gap"] == pytest.approx(sc.targets[0].gap, abs=1e-3)
-    assert d["targets"][0]["lane"] == sc.targets[0].lane
+    v = _rec(d)
+    assert v["s"][0] == pytest.approx(sc.targets[0].gap, abs=0.02)
+    assert v["ey"][0] == pytest.approx(sc.targets[0].lane * sc.road.lane_width, abs=0.02)
 
 
 # ------------------------------------------------------------------ hand-built scenario
@@ -222,17 +230,20 @@ def test_hand_built_two_lanes_one_obstacle_imports_and_runs(tmp_path):
     xml = _write(tmp_path / "two_lanes.xml", _two_lanes(), [_behind_left()], _ego())
     sc = import_commonroad(xml, tmp_path / "two_lanes.toml")
     assert (sc.road.lane_width, sc.road.lanes_left, sc.road.lanes_right) == (3.5, 1, 0)
-    assert sc.road.curvature == 0.0
+    b = np.array(sc.road.profile.boundaries)
+    assert np.allclose(b, np.array([[-1.75], [1.75], [5.25]]), atol=1e-3)
+    assert max(map(abs, sc.road.profile.kappa)) < 1e-6
     assert sc.ego_speed == 10.0 and sc.duration == pytest.approx(10.0)
-    (t,) = sc.targets
-    assert (t.lane, t.gap, t.speed, t.desired_speed) == (1, pytest.approx(-30.0, abs=1e-3),
-                                                         15.0, 15.0)
+    (v,) = sc.replay.vehicles
+    assert (v.id, v.length, v.width, v.static) == (7, 4.5, 1.8, False)
+    assert v.s[0] == pytest.approx(-30.0, abs=1e-3) and v.ey[0] == pytest.approx(3.5, abs=1e-3)
+    assert v.v[0] == pytest.approx(15.0) and v.heading[0] == pytest.approx(0.0, abs=1e-4)
     assert sc.driver.maneuver == "lane-change" and sc.driver.direction == "left"
     log = run_scenario(sc)
     s = summarize(log)
     assert s["n_targets"] == 1 and s["duration_s"] == pytest.approx(10.0)
     assert not s["collision"]
-    assert s["intervention_start_s"] is not None  # the TV closing in the target lane
+    assert s["intervention_start_s"] is not None  # the car closing in the target lane
 
 
 def test_right_bend_has_negative_curvature(tmp_path):
@@ -247,30 +258,49 @@ def test_right_bend_has_negative_curvature(tmp_path):
     pos = np.array([(R - w) * math.sin(th), -R + (R - w) * math.cos(th)])
     xml = _write(tmp_path / "bend.xml", lanes, [_car(5, pos, -th, 12.0, steps=20)],
                  ((0.0, 0.0), 0.0, 10.0))
-    d = scenario_dict_from_commonroad(xml, ImportOptions(driver=ImportOptions().driver))
-    assert d["road"]["curvature"] == pytest.approx(-1.0 / R, rel=1e-4)
+    d = scenario_dict_from_commonroad(xml)
+    prof = d["road"]["profile"]
+    inner = [k for s, k in zip(prof["s"], prof["kappa"], strict=True) if -50 < s < 100]
+    assert np.allclose(inner, -1.0 / R, rtol=0.02)
     assert (d["road"]["lanes_left"], d["road"]["lanes_right"]) == (0, 1)
-    assert d["targets"][0]["lane"] == -1
-    assert d["targets"][0]["gap"] == pytest.approx(20.0, abs=1e-3)
+    assert d["driver"]["direction"] == "right"  # no lane on the left: the default goes right
+    v = _rec(d)
+    # The smoothing spline may leave the lane centre by its RMS allowance (0.05 m).
+    assert v["ey"][0] == pytest.approx(-w, abs=0.06)
+    assert v["s"][0] == pytest.approx(20.0, abs=0.06)
+
+
+def test_varying_curvature_and_width_map_along_s(tmp_path):
+    # An S-curve with a lane that widens from 3.0 to 4.0 m: the road is a function of s.
+    s = np.linspace(-100, 200, 121)
+    centre = np.column_stack([s, 10.0 * np.sin(s / 40.0)])
+    width = np.linspace(3.0, 4.0, len(s))
+    t = np.gradient(centre, axis=0)
+    t /= np.hypot(*t.T)[:, None]
+    n = np.column_stack([-t[:, 1], t[:, 0]])
+    left_c = centre + 0.5 * (width + 3.5)[:, None] * n
+    lanes = [_lanelet(centre, width, 10, adjacent_left=11, adjacent_left_same_direction=True),
+             _lanelet(left_c, 3.5, 11, adjacent_right=10, adjacent_right_same_direction=True)]
+    heading = math.atan2(10.0 / 40.0, 1.0)  # the curve's slope at s = 0
+    xml = _write(tmp_path / "s.xml", lanes, [], ((0.0, 0.0), heading, 10.0))
+    d = scenario_dict_from_commonroad(xml)
+    prof = d["road"]["profile"]
+    k = np.array(prof["kappa"])
+    assert k.max() > 0.004 and k.min() < -0.004  # both ways round
+    b = np.array(prof["boundaries"])
+    w_ego = b[1] - b[0]
+    assert w_ego.min() < 3.3 and w_ego.max() > 3.7  # the ego's lane widens along s
+    inner = (np.array(prof["s"]) > -80) & (np.array(prof["s"]) < 150)
+    assert np.all(np.abs(b[2] - b[1] - 3.5)[inner] < 0.1)
 
 
 # ------------------------------------------------------------------------------ errors
-def _s_curve():
-    s = np.linspace(-100, 200, 61)
-    return np.column_stack([s, 10.0 * np.sin(s / 40.0)])
-
-
 ERRORS = {
     "opposite": (lambda: (_two_lanes(left_same=False), [], _ego()),
-                 "lanelet 11 .*opposite direction"),
-    "curvature": (lambda: ([_lanelet(_s_curve(), 3.5, 10)], [], ((0.0, 0.0), 0.25, 10.0)),
-                  "lanelet 10: the curvature varies"),
-    "width": (lambda: ([_lanelet(_straight(ORIGIN, HEADING, 0.0), np.linspace(3.0, 4.0, 61),
-                                 10)], [], _ego()), "lanelet 10: the width varies"),
-    "off-road": (lambda: (_two_lanes(), [_car(7, ORIGIN + [-20.0, 40.0], HEADING, 10.0)],
-                          _ego()), "dynamic obstacle 7 .*not on the lanelets"),
-    "pedestrian": (lambda: (_two_lanes(), [_behind_left(kind=ObstacleType.PEDESTRIAN)],
-                            _ego()), "dynamic obstacle 7: type 'pedestrian': expected 'car'"),
+                 "lanelet 10 has no same-direction lane beside it \\(lanelet 11 on its left "
+                 "runs the other way\\)"),
+    "one-lane": (lambda: ([_lanelet(_straight(ORIGIN, HEADING, 0.0), 3.5, 10)], [], _ego()),
+                 "lanelet 10 has no same-direction lane beside it: steerguard's lane change"),
     "no-ego": (lambda: (_two_lanes(), [_behind_left()], None),
                "no planning problem, so no ego.*--ego-obstacle"),
 }
@@ -288,25 +318,35 @@ def test_unmappable_is_a_clear_error(case, tmp_path, capsys):
     assert not (tmp_path / "x.toml").exists()
 
 
+def test_off_road_and_oncoming_obstacles_are_dropped_and_named(tmp_path):
+    d = np.array([math.cos(HEADING), math.sin(HEADING)])
+    far = _car(8, ORIGIN + [-20.0, 40.0], HEADING, 10.0)  # 40 m off the road
+    oncoming = _car(9, ORIGIN + 30.0 * d + 3.5 * np.array([-d[1], d[0]]), HEADING + math.pi,
+                    10.0)
+    xml = _write(tmp_path / "drop.xml", _two_lanes(), [_behind_left(), far, oncoming],
+                 _ego())
+    out = scenario_dict_from_commonroad(xml)
+    assert [v["id"] for v in out["replay"]["vehicles"]] == [7]
+    assert "8 (off the mapped road)" in out["description"]
+    assert "9 (drives against the road)" in out["description"]
+
+
 def test_ego_obstacle_option_stands_in_for_a_missing_planning_problem(tmp_path):
     ego = _car(3, ORIGIN, HEADING, 9.0)
     xml = _write(tmp_path / "noego.xml", _two_lanes(), [ego, _behind_left()])
     d = scenario_dict_from_commonroad(xml, ImportOptions(ego_obstacle=3))
     assert d["ego"]["speed"] == 9.0
-    assert [t["gap"] for t in d["targets"]] == [pytest.approx(-30.0, abs=1e-3)]
+    assert [v["s"][0] for v in d["replay"]["vehicles"]] == [pytest.approx(-30.0, abs=1e-3)]
     with pytest.raises(CommonRoadError, match="ego_obstacle = 8: no dynamic obstacle"):
         scenario_dict_from_commonroad(xml, ImportOptions(ego_obstacle=8))
 
 
-def test_overlapping_obstacle_names_its_commonroad_id(tmp_path):
-    d = np.array([math.cos(HEADING), math.sin(HEADING)])
-    xml = _write(tmp_path / "overlap.xml", _two_lanes(),
-                 [_car(42, ORIGIN + 2.0 * d, HEADING, 10.0)], _ego())
+def test_an_ego_outside_the_speed_range_is_refused(tmp_path, capsys):
+    xml = _write(tmp_path / "slow.xml", _two_lanes(), [_behind_left()], (ORIGIN, HEADING, 3.0))
     assert main(["commonroad", "import", str(xml), "--out", str(tmp_path / "o.toml")]) == 2
-    from steerguard.scenario import ScenarioError
-
-    with pytest.raises(ScenarioError, match=r"targets.0.gap .*obstacles \[42\]"):
-        import_commonroad(xml, tmp_path / "o.toml")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ego.speed = 3.0: expected 5 to 60 m/s" in err[0]
+    assert not (tmp_path / "o.toml").exists()
 
 
 def test_cli_round_trip_and_export_errors(paper_run, tmp_path, capsys):
@@ -339,8 +379,9 @@ def test_straight_road_keeps_its_centre_line_an_ego_off_it_is_refused(tmp_path):
         scenario_dict_from_commonroad(xml)
     near = (ORIGIN + 0.3 * n, HEADING, 10.0)  # within the 0.5 m allowed: accepted
     xml = _write(tmp_path / "near.xml", _two_lanes(), [_behind_left()], near)
-    t = scenario_dict_from_commonroad(xml)["targets"][0]
-    assert t["lane"] == 1 and t["gap"] == pytest.approx(-30.0, abs=1e-3)
+    v = _rec(scenario_dict_from_commonroad(xml))
+    assert v["ey"][0] == pytest.approx(3.5, abs=1e-3) and v["s"][0] == pytest.approx(
+        -30.0, abs=1e-3)
 
 
 def test_an_uncertain_ego_obstacle_is_a_one_line_refusal(tmp_path, capsys):
@@ -370,9 +411,7 @@ def test_an_uncertain_ego_obstacle_is_a_one_line_refusal(tmp_path, capsys):
 
 
 def test_a_refused_import_leaves_no_file(tmp_path):
-    d = np.array([math.cos(HEADING), math.sin(HEADING)])
-    xml = _write(tmp_path / "overlap.xml", _two_lanes(),
-                 [_car(42, ORIGIN + 2.0 * d, HEADING, 10.0)], _ego())
+    xml = _write(tmp_path / "slow.xml", _two_lanes(), [_behind_left()], (ORIGIN, HEADING, 3.0))
     out = tmp_path / "sub" / "o.toml"
     from steerguard.scenario import ScenarioError
 

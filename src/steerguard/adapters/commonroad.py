@@ -206,7 +206,9 @@ class RoadFrame:
         params.spline.smoothing_factor = len(pts) * smoothing ** 2
         params.resampling.fixed_step = 1.0
         try:
-            self._cs = CurvilinearCoordinateSystem(pts, params)
+            with warnings.catch_warnings():  # scipy's quadrature warns on long lines
+                warnings.simplefilter("ignore")
+                self._cs = CurvilinearCoordinateSystem(pts, params)
         except Exception as e:  # the C++ backend and its checks raise anything
             raise CommonRoadError(f"{what}: no curvilinear frame along the centre line: "
                                   f"{type(e).__name__}: {e}") from None
@@ -427,7 +429,7 @@ def _bounds_along(frame: RoadFrame, lanelets: list, s: np.ndarray):
         cs, _ = frame.project(ll.center_vertices)
         cs = cs[np.isfinite(cs)]
         if cs.size:
-            present |= (s >= cs.min()) & (s <= cs.max())
+            present |= (s >= cs.min() - 0.5) & (s <= cs.max() + 0.5)  # 0.5 m: rounding
     out = []
     for S, D in ((rs, rd), (ls, ld)):
         S, D = np.concatenate(S), np.concatenate(D)
