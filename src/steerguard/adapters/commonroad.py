@@ -245,10 +245,16 @@ class RoadFrame:
         return s - self.s0, ey
 
     def cartesian(self, s, ey) -> np.ndarray:
-        """(x, y) [m] of road-frame points (arrays of s and e_y [m]), shape (n, 2)."""
+        """(x, y) [m] of road-frame points (arrays of s and e_y [m]), shape (n, 2); NaN
+        outside the frame's projection domain."""
         s, ey = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(ey, dtype=float))
-        return np.array([self._cs.convert_to_cartesian_coords(a + self.s0, b)
-                         for a, b in zip(s.ravel(), ey.ravel(), strict=True)]).reshape(-1, 2)
+        out = np.full((s.size, 2), np.nan)
+        for i, (a, b) in enumerate(zip(s.ravel(), ey.ravel(), strict=True)):
+            try:
+                out[i] = self._cs.convert_to_cartesian_coords(a + self.s0, b)
+            except Exception:  # outside the projection domain: NaN
+                continue
+        return out
 
     def heading(self, s) -> np.ndarray:
         """The reference line's heading [rad] at arc lengths ``s`` [m]."""
@@ -642,7 +648,8 @@ def _convert(path: str | Path, options: ImportOptions | None) -> tuple[dict, Roa
     if opts.duration is None:  # the manoeuvre and a settling time, on the mapped road
         if drv.maneuver == "lane-change":
             duration = max(duration, drv.start + drv.duration + _SETTLE)
-        duration = min(duration, max((s_hi - _END_MARGIN) / max(v_ego, 1e-6), 0.0))
+        cap = max((s_hi - _END_MARGIN) / max(v_ego, 1e-6), 0.0)
+        duration = min(duration, math.floor(cap * 10.0) / 10.0)  # whole 0.1 s steps
     reach = v_ego * duration + _END_MARGIN + _VIEW  # the EV's run, the sensors' view ahead
     s_end = min(s_hi, reach)
     n = max(2, int(math.floor((s_end - s_lo) / opts.step)) + 1)
