@@ -4,7 +4,6 @@ until the EV's body enters a vehicle's lane ahead of it, then the IDM)."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from steerguard import run_scenario
