@@ -4,8 +4,10 @@ Schema (TOML; unknown keys are errors)::
 
     name = "paper-neighbourhood"   # str; default: the file's stem
     description = "..."            # str
-    base = "paper"                 # required: a scenario file (relative to the sweep file)
-                                   # or a library name
+    base = "paper"                 # required (or scenes): a scenario file (relative to the
+                                   # sweep file) or a library name
+    scenes = ["a.toml", "b.toml"]  # instead of base: a list of scene files (or library
+                                   # names), each a base of its own (see "Scene lists")
     controllers = ["rti", "none"]  # required: controller kinds or variants, no duplicates
     # a variant: a kind with scenario keys set for it alone, e.g.
     #   { name = "rti-intent", kind = "rti",
@@ -56,6 +58,13 @@ its speed (then that desired speed is the base's choice and is kept). A base tar
 speed", and the drawn TV must too: else it would speed up or slow down toward the base's
 desired speed from the first step (:func:`follow_desired_speeds`).
 
+Scene lists: with ``scenes`` instead of ``base`` the sweep runs its grid and draws on each
+scene in turn, and ``"scene"`` (the file's stem or the library name) is the first varied
+key, in results.csv and the report. A grid point a scene cannot take is left out for that
+scene alone: a ``driver.direction`` toward a side where the scene's road has no lane (so
+"both directions where a lane exists"). Cases are numbered scene by scene, then as above.
+Every other key must exist in every scene (a key one scene lacks fails on its first case).
+
 Controller variants: an entry of ``controllers`` is a kind (``"rti"``), a preset's name
 (:data:`PRESETS`) or a table ``{ name, kind, set }``. ``set`` maps dotted scenario keys
 (as above) to values applied on top of every case for that controller only, so
@@ -84,6 +93,7 @@ import numpy as np
 from ..docfill import fill_doc
 from ..params import DRIVER_SHARED_KEYS
 from ..registry import PRESETS, ControllerVariant, controller_kinds
+from ..road import has_lane
 from .library import load_scenario
 from .schema import (
     Scenario,
@@ -92,6 +102,7 @@ from .schema import (
     read_toml,
     scenario_from_dict,
     scenario_to_dict,
+    short_repr,
 )
 
 __all__ = ["Sweep", "SweepCase", "SweepError", "read_sweep", "sweep_from_dict", "set_key",
@@ -108,8 +119,10 @@ and its unassisted twin, about two days of runs on two cores at the paper case's
 run, and a results.csv of a few hundred MB. Cases are validated as they are run, so a
 large sweep starts at once; split a larger study into several sweep files."""
 
-_TOP = {"name", "description", "base", "controllers", "samples", "seed", "grid", "random",
-        "report"}
+_TOP = {"name", "description", "base", "scenes", "controllers", "samples", "seed", "grid",
+        "random", "report"}
+SCENE_KEY = "scene"
+"""The varied key of a scene list: the scene's name (its file's stem or library name)."""
 _REPORT = {"x", "y", "margin_m", "margin_s", "min_distance_m", "baseline", "lane_bound_m"}
 _VARIANT = {"name", "kind", "set"}
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
@@ -275,6 +288,17 @@ class Sweep:
     """Where the sweep was read from."""
     variants: tuple[ControllerVariant, ...] = ()
     """The entries of ``controllers`` that are variants (tables or presets)."""
+    scenes: tuple[tuple[str, Scenario], ...] = ()
+    """A scene list's (name, scenario) in the file's order; () with a single ``base``."""
+    points: tuple[tuple[int, tuple], ...] = ()
+    """A scene list's grid points: (scene index, grid values) of every point a scene can
+    take (:meth:`values`); () with a single ``base``."""
+
+    def _base_of(self, i: int) -> Scenario:
+        """The base scenario of case ``i``: its scene's, or :attr:`base`."""
+        if not self.scenes:
+            return self.base
+        return self.scenes[self.points[i // self.samples][0]][1]
 
     def kind(self, name: str) -> str:
         """The controller kind run under controller name ``name``: the variant's kind, or
@@ -335,12 +359,17 @@ class Sweep:
 
     @property
     def keys(self) -> tuple[str, ...]:
-        """Varied keys: grid first, then random, each in the file's order."""
-        return tuple(k for k, _ in self.grid) + tuple(k for k, _ in self.random)
+        """Varied keys: ``"scene"`` for a scene list, then grid, then random, each in the
+        file's order."""
+        return ((SCENE_KEY,) if self.scenes else ()) + tuple(k for k, _ in self.grid) + \
+            tuple(k for k, _ in self.random)
 
     @property
     def n_grid(self) -> int:
-        """Number of grid points (1 without a grid)."""
+        """Number of grid points (1 without a grid); for a scene list, the points every
+        scene can take, summed over the scenes."""
+        if self.scenes:
+            return len(self.points)
         return math.prod(len(v) for _, v in self.grid) if self.grid else 1
 
     @property
@@ -368,7 +397,11 @@ class Sweep:
             raise IndexError(f"case {i}: expected 0 .. {self.n_cases - 1}")
         g, j = divmod(i, self.samples)
         out: dict = {}
-        if self.grid:
+        if self.scenes:
+            si, combo = self.points[g]
+            out[SCENE_KEY] = self.scenes[si][0]
+            out.update(zip((k for k, _ in self.grid), combo, strict=True))
+        elif self.grid:
             combo = next(itertools.islice(itertools.product(*(v for _, v in self.grid)), g,
                                           None))
             out.update(zip((k for k, _ in self.grid), combo, strict=True))
@@ -396,18 +429,21 @@ class Sweep:
             Naming the sweep file, the case, its values and the scenario's complaint.
         """
         vals = self.values(i)
-        d = scenario_to_dict(self.base)
-        model = vals.get("driver.model", self.base.driver.model)
-        if model != self.base.driver.model and isinstance(model, str):
+        base = self._base_of(i)
+        d = scenario_to_dict(base)
+        model = vals.get("driver.model", base.driver.model)
+        if model != base.driver.model and isinstance(model, str):
             # Another driver model: only the shared keys (manoeuvre, arms) stay; the
             # base's model keys are its own model's, even where a name recurs.
             d["driver"] = {k: v for k, v in d["driver"].items() if k in DRIVER_SHARED_KEYS}
         for k, v in vals.items():
+            if k == SCENE_KEY:
+                continue
             try:
                 set_key(d, k, v)
             except KeyError as e:
                 raise SweepError(f"{self.source}: case {i}: {e.args[0]}") from None
-        follow_desired_speeds(d, self.base, vals)
+        follow_desired_speeds(d, base, vals)
         shown = ", ".join(f"{k} = {_short(v)}" for k, v in vals.items())
         try:
             sc = scenario_from_dict(d, f"{self.source} case {i} ({shown})")
@@ -440,6 +476,8 @@ class Sweep:
                {"name": v.name, "kind": v.kind, "set": [[k, x] for k, x in v.set]}
                for n in self.controllers]
         doc = {"base": scenario_to_dict(self.base), "controllers": ctl,
+               **({"scenes": [[n, scenario_to_dict(s)] for n, s in self.scenes]}
+                  if self.scenes else {}),
                "grid": [[k, list(v)] for k, v in self.grid],
                "random": [[k, list(r)] for k, r in self.random],
                "samples": self.samples, "seed": self.seed}
@@ -542,22 +580,28 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
     CONTROLLER_KINDS = controller_kinds()  # read late: other kinds may be registered
 
     src = str(source)
-    check_top(d, src, _TOP, ("base", "controllers"), SweepError)
+    check_top(d, src, _TOP, ("controllers",), SweepError)
     for k in ("name", "description"):
         if k in d and not isinstance(d[k], str):
             raise SweepError(f"{src}: {k} = {d[k]!r}: expected a string")
-    base_ref = d["base"]
-    if not isinstance(base_ref, str) or not base_ref:
-        raise SweepError(f"{src}: base = {base_ref!r}: expected a scenario file or a "
-                         "library name")
-    ref = Path(base_ref)
-    if root is not None and (ref.suffix == ".toml" or len(ref.parts) > 1) and \
-            not ref.is_absolute():
-        ref = root / ref
-    try:
-        base = load_scenario(ref if ref.suffix == ".toml" or len(ref.parts) > 1 else base_ref)
-    except ScenarioError as e:
-        raise SweepError(f"{src}: base = {base_ref!r}: {e}") from None
+    if ("base" in d) == ("scenes" in d):
+        raise SweepError(f"{src}: base: {'missing key' if 'base' not in d else 'and scenes'}"
+                         ": expected a base scenario or a list of scenes (one of the two)")
+    scenes: list[tuple[str, Scenario]] = []
+    if "scenes" in d:
+        refs = d["scenes"]
+        if not isinstance(refs, list) or not refs:
+            raise SweepError(f"{src}: scenes = {short_repr(refs)}: expected a non-empty list "
+                             "of scene files or library names")
+        for n, r in enumerate(refs):
+            sc = _load_base(src, f"scenes.{n}", r, root)
+            name = Path(r).stem if r.endswith(".toml") else r
+            if any(name == m for m, _ in scenes):
+                raise SweepError(f"{src}: scenes.{n} = {r!r}: scene {name!r} listed twice")
+            scenes.append((name, sc))
+        base = scenes[0][1]
+    else:
+        base = _load_base(src, "base", d["base"], root)
 
     ctl = d["controllers"]
     if not isinstance(ctl, list) or not ctl:
@@ -571,6 +615,9 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
 
     base_dict = scenario_to_dict(base)
     grid = d.get("grid", {})
+    if isinstance(grid, dict) and SCENE_KEY in grid and scenes:
+        raise SweepError(f"{src}: grid.\"{SCENE_KEY}\": the scene list's own key; expected "
+                         "the scenes in scenes = [...]")
     if not isinstance(grid, dict):
         raise SweepError(f"{src}: grid = {grid!r}: expected a table of key = [values]")
     grid_items = []
@@ -613,7 +660,14 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
             raise SweepError(f"{src}: samples = {samples!r}: expected 1 or none without a "
                              "[random] table (nothing to draw)")
 
-    n_grid = math.prod(len(v) for _, v in grid_items)
+    points: list[tuple[int, tuple]] = []
+    if scenes:
+        for si, (_, sc) in enumerate(scenes):
+            points.extend((si, combo) for combo in itertools.product(
+                *(v for _, v in grid_items)) if _scene_takes(sc, grid_items, combo))
+        n_grid = len(points)
+    else:
+        n_grid = math.prod(len(v) for _, v in grid_items)
     if n_grid * samples > MAX_CASES:
         raise SweepError(f"{src}: samples = {samples!r} with {n_grid} grid points: "
                          f"{n_grid * samples} cases, expected at most {MAX_CASES} "
@@ -628,6 +682,8 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
                          f"{', '.join(sorted(_REPORT))}")
     varied = [k for k, _ in grid_items] + [k for k, _ in rnd_items]
     names, variants = _controllers(src, ctl, base_dict, varied, CONTROLLER_KINDS)
+    if scenes:
+        varied = [SCENE_KEY, *varied]
     for ax in ("x", "y"):
         if ax in report and report[ax] not in varied:
             raise SweepError(f"{src}: report.{ax} = {report[ax]!r}: expected one of the "
@@ -642,7 +698,8 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
     name = d.get("name") or (Path(src).stem if src != "<dict>" else "sweep")
     sw = Sweep(name=name, base=base, controllers=names, grid=tuple(grid_items),
                random=tuple(rnd_items), samples=samples, seed=seed, report=dict(report),
-               description=d.get("description", ""), source=src, variants=variants)
+               description=d.get("description", ""), source=src, variants=variants,
+               scenes=tuple(scenes), points=tuple(points))
     # Type errors in grid values show up on the first case that uses them: check one
     # case per grid value now (with every variant), so a bad file fails before anything
     # runs.
@@ -651,6 +708,32 @@ def sweep_from_dict(d: dict, source: str = "<dict>", root: Path | None = None) -
         for v in variants:
             sw.run_scenario(c, v.name)
     return sw
+
+
+def _load_base(src: str, key: str, ref_text: Any, root: Path | None) -> Scenario:
+    """The scenario a sweep's ``base`` (or a ``scenes`` entry) names: a file relative to
+    the sweep file, or a library name."""
+    if not isinstance(ref_text, str) or not ref_text:
+        raise SweepError(f"{src}: {key} = {ref_text!r}: expected a scenario file or a "
+                         "library name")
+    ref = Path(ref_text)
+    is_file = ref.suffix == ".toml" or len(ref.parts) > 1
+    if root is not None and is_file and not ref.is_absolute():
+        ref = root / ref
+    try:
+        return load_scenario(ref if is_file else ref_text)
+    except ScenarioError as e:
+        raise SweepError(f"{src}: {key} = {ref_text!r}: {e}") from None
+
+
+def _scene_takes(sc: Scenario, grid: list[tuple[str, tuple]], combo: tuple) -> bool:
+    """Whether scene ``sc`` can take the grid point ``combo``: no lane change toward a side
+    where its road has no lane."""
+    vals = dict(zip((k for k, _ in grid), combo, strict=True))
+    side = vals.get("driver.direction")
+    if side not in ("left", "right"):
+        return True
+    return has_lane(sc.road, 1 if side == "left" else -1)
 
 
 def _controllers(src: str, ctl: list, base: dict, varied: list[str],
