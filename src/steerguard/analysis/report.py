@@ -518,10 +518,20 @@ def _figures(folder: Path, rows: list[dict], classes: list[dict], meta: dict) ->
     return files
 
 
+def _axis(values: list) -> tuple[np.ndarray, list[str]]:
+    """Map coordinates of a varied key's values: the numbers themselves, or for names
+    (strings) their index in order of appearance, with the names."""
+    try:
+        return np.array(values, dtype=float), []
+    except (TypeError, ValueError):
+        names = list(dict.fromkeys(str(v) for v in values))
+        return np.array([names.index(str(v)) for v in values], dtype=float), names
+
+
 def _map_row(fig, axs, rs: list[dict], sel: list[dict], x: str, y: str, title: str) -> None:
     """Class, peak torque and minimum distance over (x, y) for one controller and group."""
-    xs = np.array([r[x] for r in rs], dtype=float)
-    ys = np.array([r[y] for r in rs], dtype=float)
+    xs, x_names = _axis([r[x] for r in rs])
+    ys, y_names = _axis([r[y] for r in rs])
     for cl in CLASSES:
         m = np.array([c["class"] == cl for c in sel], dtype=bool)
         if m.any():
@@ -538,3 +548,7 @@ def _map_row(fig, axs, rs: list[dict], sel: list[dict], x: str, y: str, title: s
     for ax in axs:
         ax.set_xlabel(x)
         ax.set_ylabel(y)
+        if x_names:  # a key of names (a scene list's "scene"): one tick per name
+            ax.set_xticks(range(len(x_names)), x_names, fontsize=6, rotation=20)
+        if y_names:
+            ax.set_yticks(range(len(y_names)), y_names, fontsize=6)

@@ -78,7 +78,9 @@ class ReplayTraffic:
             EY[:, i] = np.interp(T, t, ey)
             V[:, i] = np.interp(T, t, sp)
             H[:, i] = np.interp(T, t, h)
-        self._S, self._EY, self._V, self._H = S + ev_s0, EY, V, H
+        # One array (time, quantity, vehicle): a step interpolates all four at once.
+        self._X = np.stack([S + ev_s0, EY, V, H], axis=1)
+        self._moves = np.where(self.static, 0.0, 1.0)
         self.reset()
 
     @property
@@ -109,13 +111,13 @@ class ReplayTraffic:
             j = int(np.searchsorted(T, t, side="right")) - 1
             w, dt_out = (t - T[j]) / (T[j + 1] - T[j]), 0.0
         k = min(j + 1, len(T) - 1)
-        s = (1.0 - w) * self._S[j] + w * self._S[k]
-        ey = (1.0 - w) * self._EY[j] + w * self._EY[k]
-        v = (1.0 - w) * self._V[j] + w * self._V[k]
-        h = (1.0 - w) * self._H[j] + w * self._H[k]
-        s = s + np.where(self.static, 0.0, v * dt_out)  # beyond the time axis: at its speed
+        x = self._X[j].copy() if w == 0.0 else (1.0 - w) * self._X[j] + w * self._X[k]
+        s, ey, v, h = x[0], x[1], x[2], x[3]
+        if dt_out:
+            s = s + self._moves * v * dt_out  # beyond the time axis: at its speed
         if self.idm_driven.any():
             keep = self.idm_driven
+            s, ey, v, h = s.copy(), ey.copy(), v.copy(), h.copy()
             s[keep], ey[keep], v[keep], h[keep] = (self.s[keep], self.ey[keep], self.v[keep],
                                                    0.0)
         self.s, self.ey, self.v, self.heading = s, ey, v, h
