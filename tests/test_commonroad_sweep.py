@@ -39,7 +39,7 @@ def test_scene_list_cases_leave_out_a_side_without_a_lane():
 
 @pytest.mark.parametrize("change, message", [
     ({"base": "paper"}, "base: and scenes: expected a base scenario or a list of scenes"),
-    ({"scenes": []}, "scenes = []: expected a non-empty list"),
+    ({"scenes": []}, r"scenes = \[\]: expected a non-empty list"),
     ({"scenes": [A9, A9]}, "scenes.1 = .*listed twice"),
     ({"scenes": [A9, "commonroad-scenes/missing.toml"]}, "scenes.1 = .*missing.toml"),
     ({"grid": {"scene": ["x"]}}, "grid.\"scene\": the scene list's own key"),

@@ -10,8 +10,8 @@ at that speed: the recording's own vehicles go on as they were going. A static o
 stands at its one sample.
 
 Reactive mode (``[replay] reactive = true``): when the EV's body enters a lane (a lane its
-body did not touch at the previous step), every replayed vehicle of that lane behind the
-EV leaves the recording and is driven from its state there by the IDM (8): it keeps its
+body did not touch at the previous step; at the first step, the lanes it starts in), every
+replayed vehicle of that lane behind the EV leaves the recording and is driven from its state there by the IDM (8): it keeps its
 lateral position, its desired speed is its speed then, and its leader is the nearest
 vehicle ahead in its lane or the EV, bumper to bumper. It advances along the reference
 line at v / (1 - kappa e_y), the factor of (1f) at e_psi = 0.
@@ -95,7 +95,7 @@ class ReplayTraffic:
         self.idm_driven = np.zeros(self.n, dtype=bool)
         """Which vehicles have left the recording for the IDM (reactive mode) [-]."""
         self._v_des = np.zeros(self.n)
-        self._ev_lanes: set[int] | None = None
+        self._ev_lanes: set[int] = set()  # the EV enters its starting lanes at t = 0
         self._set_recorded()
 
     def _set_recorded(self) -> None:
@@ -164,7 +164,7 @@ class ReplayTraffic:
     def _react(self, ev_s: float, ev_ey: float) -> None:
         """Hand the vehicles behind the EV in a lane its body enters now to the IDM."""
         lanes = body_lanes(self.road, self.vehicle, ev_ey, ev_s)
-        entered = lanes - self._ev_lanes if self._ev_lanes is not None else set()
+        entered = lanes - self._ev_lanes
         self._ev_lanes = lanes
         if not entered:
             return
