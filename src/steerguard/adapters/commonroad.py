@@ -224,16 +224,28 @@ class RoadFrame:
         return float(self._pos[0] - self.s0), float(self._pos[-1] - self.s0)
 
     def at(self, p) -> tuple[float, float]:
-        """Put s = 0 at the projection of point ``p`` [m]; returns its (s = 0, e_y) [m]
-        (NaN when it is outside the projection domain)."""
+        """Put s = 0 at the projection of point ``p``; returns its (s = 0, e_y) [m] (NaN
+        when it is outside the projection domain).
+
+        Parameters
+        ----------
+        p : array_like
+            The point (x, y) [m], the ego's position.
+        """
         s, ey = self.project(np.asarray(p, dtype=float)[None, :])
         if math.isfinite(s[0]):
             self.s0 += float(s[0])
         return 0.0, float(ey[0])
 
     def project(self, pts) -> tuple[np.ndarray, np.ndarray]:
-        """(s, e_y) [m] of the points ``pts`` (n, 2) [m]; NaN where a point is outside the
-        frame's projection domain."""
+        """(s, e_y) [m] of points; NaN where a point is outside the frame's projection
+        domain.
+
+        Parameters
+        ----------
+        pts : array_like
+            Points (x, y) [m], shape (n, 2).
+        """
         pts = np.asarray(pts, dtype=float).reshape(-1, 2)
         s, ey = np.full(len(pts), np.nan), np.full(len(pts), np.nan)
         for i, (x, y) in enumerate(pts):
@@ -245,8 +257,16 @@ class RoadFrame:
         return s - self.s0, ey
 
     def cartesian(self, s, ey) -> np.ndarray:
-        """(x, y) [m] of road-frame points (arrays of s and e_y [m]), shape (n, 2); NaN
-        outside the frame's projection domain."""
+        """(x, y) [m] of road-frame points, shape (n, 2); NaN outside the frame's
+        projection domain.
+
+        Parameters
+        ----------
+        s : array_like
+            Arc lengths from the ego along the reference line [m].
+        ey : array_like
+            Lateral offsets from the reference line [m], positive to the left.
+        """
         s, ey = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(ey, dtype=float))
         out = np.full((s.size, 2), np.nan)
         for i, (a, b) in enumerate(zip(s.ravel(), ey.ravel(), strict=True)):
@@ -257,12 +277,23 @@ class RoadFrame:
         return out
 
     def heading(self, s) -> np.ndarray:
-        """The reference line's heading [rad] at arc lengths ``s`` [m]."""
+        """The reference line's heading [rad] at arc lengths ``s``.
+
+        Parameters
+        ----------
+        s : array_like
+            Arc lengths from the ego [m].
+        """
         return np.interp(np.asarray(s, dtype=float) + self.s0, self._pos, self._theta)
 
     def curvature(self, s) -> np.ndarray:
-        """The reference line's curvature [1/m] at arc lengths ``s`` [m], positive to the
-        left."""
+        """The reference line's curvature [1/m] at arc lengths ``s``, positive to the left.
+
+        Parameters
+        ----------
+        s : array_like
+            Arc lengths from the ego [m].
+        """
         return np.interp(np.asarray(s, dtype=float) + self.s0, self._pos, self._kappa)
 
 
