@@ -9,6 +9,7 @@ the paper's tables.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, fields
 from typing import ClassVar
@@ -314,8 +315,26 @@ class RoadProfile:
                all(hi >= lo for r_lo, r_hi in zip(b, b[1:], strict=False)
                    for lo, hi in zip(r_lo, r_hi, strict=True)),
                "rows ordered right to left (every lane width >= 0 m)")
+        # (1f) is singular at e_y = 1/kappa: every boundary well inside the local radius.
+        worst = max(abs(k[i]) * max(abs(r[i]) for r in b) for i in range(n))
+        _check(self, "kappa", worst < 0.5,
+               f"|kappa| * |boundary offset| < 0.5 at every s, (1f) (it reaches {worst:.3g})")
         # Arrays for the lookups (not fields: equality and hashing use the tuples).
         object.__setattr__(self, "_arrays", (np.array(s), np.array(k), np.array(b)))
+
+    def at(self, s: float) -> tuple[int, float]:
+        """Interval and weight of a scalar ``s`` [m] (clamped to the samples): the value at
+        ``s`` is ``(1 - w) y[i] + w y[i + 1]`` [-]. Plain floats: fast at every step.
+
+        Parameters
+        ----------
+        s : float
+            Arc length [m].
+        """
+        ss = self.s
+        x = min(max(float(s), ss[0]), ss[-1])
+        i = min(bisect.bisect_right(ss, x) - 1, len(ss) - 2)
+        return i, (x - ss[i]) / (ss[i + 1] - ss[i])
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``s`` [m], ``kappa`` [1/m] and ``boundaries`` [m] (rows x samples) as arrays."""
@@ -369,11 +388,6 @@ class RoadParams:
         if len(pr.boundaries) != rows:
             bad(f"{rows} boundary rows (lanes_right + lanes_left + 2), got "
                 f"{len(pr.boundaries)}")
-        # (1f) singular at e_y = 1/kappa: every boundary well inside the local radius.
-        reach = np.max(np.abs(np.asarray(pr.boundaries)), axis=0)
-        worst = float(np.max(np.abs(np.asarray(pr.kappa)) * reach))
-        if worst >= 0.5:
-            bad(f"|kappa| * |boundary offset| < 0.5 at every s, (1f) (it reaches {worst:.3g})")
 
 
 # ------------------------------------------------------ the simulated plant and the driver's arms

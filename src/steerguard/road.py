@@ -12,6 +12,7 @@ in virtual lanes of the nominal width beyond them (they never exist, :func:`has_
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from .params import RoadParams, VehicleParams
 
 __all__ = ["curvature_at", "boundaries_at", "lane_of", "lane_span", "lane_centre",
-           "body_lanes", "has_lane"]
+           "body_lanes", "body_span", "has_lane"]
 
 
 def _interp_rows(road: RoadParams, s):
@@ -48,6 +49,10 @@ def curvature_at(road: RoadParams, s):
     """
     if road.profile is None:
         return road.curvature if np.ndim(s) == 0 else np.full(np.shape(s), road.curvature)
+    if np.ndim(s) == 0:
+        pr = road.profile
+        i, w = pr.at(s)
+        return (1.0 - w) * pr.kappa[i] + w * pr.kappa[i + 1]
     ss, kk, _ = road.profile.arrays()
     k = np.interp(s, ss, kk)
     return float(k) if np.ndim(s) == 0 else k
@@ -96,13 +101,16 @@ def lane_of(road: RoadParams, ey: float, s: float = 0.0) -> int:
     """
     if road.profile is None:
         return int(math.floor(ey / road.lane_width + 0.5))
-    b = _interp_rows(road, s)
+    i, f = road.profile.at(s)
+    b = [(1.0 - f) * r[i] + f * r[i + 1] for r in road.profile.boundaries]
     w = road.lane_width
+    # Beyond the edges, virtual lanes of the nominal width; a line belongs to the lane on
+    # its left, as on the constant road (1e-9: the rounding of the division).
     if ey < b[0]:
-        return -road.lanes_right - 1 - int((b[0] - ey) // w)
+        return -road.lanes_right - int(math.ceil((b[0] - ey) / w - 1e-9))
     if ey >= b[-1]:
-        return road.lanes_left + 1 + int((ey - b[-1]) // w)
-    return int(np.searchsorted(b, ey, side="right")) - 1 - road.lanes_right
+        return road.lanes_left + 1 + int(math.floor((ey - b[-1]) / w + 1e-9))
+    return bisect.bisect_right(b, ey) - 1 - road.lanes_right
 
 
 def lane_span(road: RoadParams, lane: int, s=0.0):
@@ -129,8 +137,21 @@ def lane_span(road: RoadParams, lane: int, s=0.0):
         if np.ndim(s) == 0:
             return lo, hi
         return np.full(np.shape(s), lo), np.full(np.shape(s), hi)
-    b = _interp_rows(road, s)
     j = lane + road.lanes_right
+    if np.ndim(s) == 0:  # plain floats from the two rows (fast at every step)
+        rows = road.profile.boundaries
+        i, f = road.profile.at(s)
+        last = len(rows) - 1
+
+        def edge(r: int) -> float:
+            return (1.0 - f) * rows[r][i] + f * rows[r][i + 1]
+
+        if j < 0:
+            return edge(0) + j * w, edge(0) + (j + 1) * w
+        if j >= last:
+            return edge(last) + (j - last) * w, edge(last) + (j - last + 1) * w
+        return edge(j), edge(j + 1)
+    b = _interp_rows(road, s)
     last = b.shape[0] - 1
     if j < 0:
         lo, hi = b[0] + (j * w), b[0] + (j + 1) * w
@@ -200,6 +221,55 @@ def body_lanes(road: RoadParams, vehicle: VehicleParams, ey: float, s: float = 0
         if left > r:
             out.add(j)
     return out
+
+
+def body_span(road: RoadParams, width: float, ey, s_body, s_at=None):
+    """The lateral extent [m] of the lanes a road-aligned body touches, step by step: the
+    right edge of its rightmost and the left edge of its leftmost lane.
+
+    Parameters
+    ----------
+    road : RoadParams
+        The road.
+    width : float
+        The body's width [m].
+    ey : array_like
+        Lateral offset of the body's centre per step [m].
+    s_body : array_like
+        Its arc length per step [m] (which lanes it touches there).
+    s_at : array_like, optional
+        Arc length per step where the edges are read [m] (e.g. another car's, beside it);
+        default ``s_body``.
+
+    Returns
+    -------
+    lo, hi : ndarray
+        Right and left edge [m], the broadcast shape of the inputs.
+    """
+    ey, s_body = np.broadcast_arrays(np.asarray(ey, dtype=float),
+                                     np.asarray(s_body, dtype=float))
+    s_at = s_body if s_at is None else np.broadcast_to(np.asarray(s_at, dtype=float), ey.shape)
+    lo, hi = np.empty(ey.shape), np.empty(ey.shape)
+    vp = _BODY
+    if road.profile is None:  # the edges do not depend on s
+        cache: dict[float, tuple[float, float]] = {}
+        for k in np.ndindex(ey.shape):
+            e = float(ey[k])
+            if e not in cache:
+                lanes = body_lanes(road, vp, e, width=width)
+                cache[e] = (lane_span(road, min(lanes))[0], lane_span(road, max(lanes))[1])
+            lo[k], hi[k] = cache[e]
+        return lo, hi
+    for k in np.ndindex(ey.shape):
+        lanes = body_lanes(road, vp, float(ey[k]), float(s_body[k]), width=width)
+        if not lanes:  # only on lanes of width 0: the lane of its centre
+            lanes = {lane_of(road, float(ey[k]), float(s_body[k]))}
+        lo[k] = lane_span(road, min(lanes), float(s_at[k]))[0]
+        hi[k] = lane_span(road, max(lanes), float(s_at[k]))[1]
+    return lo, hi
+
+
+_BODY = VehicleParams()  # body_lanes' default width, replaced by body_span's own
 
 
 def has_lane(road: RoadParams, lane: int) -> bool:
