@@ -5,6 +5,7 @@ run end to end on two recorded highway scenes."""
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -78,3 +79,20 @@ def test_a_scene_sweep_runs_and_reports(tmp_path):
     assert {r["scene"] for r in rows} == {"DEU_A9-2_1_T-1", "USA_US101-3_3_T-1"}
     assert all(not r["error"] for r in rows)
     assert (out / "report.md").is_file()
+
+
+@pytest.mark.parametrize("path", sorted((SWEEPS / "commonroad-scenes").glob("*.toml")),
+                         ids=lambda p: p.stem)
+def test_the_shipped_scenes_are_what_the_importer_makes(path):
+    pytest.importorskip("commonroad_clcs", reason="commonroad-clcs is not installed (pip "
+                                                  "install 'steerguard[commonroad]')")
+    from steerguard.adapters.commonroad import (
+        DEFAULT_DRIVER,
+        ImportOptions,
+        scenario_dict_from_commonroad,
+    )
+    from steerguard.scenario.schema import read_toml
+
+    xml = Path(__file__).parent / "data" / "commonroad" / f"{path.stem}.xml"
+    drv = replace(DEFAULT_DRIVER, start=5.0, duration=4.0)  # as the sweep file says
+    assert scenario_dict_from_commonroad(xml, ImportOptions(driver=drv)) == read_toml(path)
