@@ -11,10 +11,11 @@ stands at its one sample.
 
 Reactive mode (``[replay] reactive = true``): when the EV's body enters a lane (a lane its
 body did not touch at the previous step; at the first step, the lanes it starts in), every
-replayed vehicle of that lane behind the EV leaves the recording and is driven from its state there by the IDM (8): it keeps its
-lateral position, its desired speed is its speed then, and its leader is the nearest
-vehicle ahead in its lane or the EV, bumper to bumper. It advances along the reference
-line at v / (1 - kappa e_y), the factor of (1f) at e_psi = 0.
+replayed vehicle of that lane behind the EV leaves the recording and is driven from its
+state there by the IDM (8): it keeps its lateral position, its desired speed is its speed
+then, and its leader is the nearest vehicle ahead in its lane or the EV, bumper to bumper.
+It advances along the reference line at v / (1 - kappa e_y), the factor of (1f) at
+e_psi = 0.
 """
 
 from __future__ import annotations
