@@ -127,6 +127,8 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
         return "external traffic (only the built-in IDM traffic is compiled)"
     if sc.robot is not None:
         return "the steering robot drives"
+    if sc.replay is not None:
+        return "recorded traffic ([replay]: only the built-in IDM traffic is compiled)"
     if sc.road.profile is not None:
         return "a road profile ([road.profile]: the curvature along s is looked up per step)"
     if dp.model != "paper":
