@@ -86,6 +86,27 @@ def test_bench_sim_json(tmp_path):
     assert res["realtime_factor"] > 0 and res["sim_s"] == 12.0 and len(res["wall_s"]) == 3
 
 
+
+def test_bench_sim_c_controller_runs_the_generated_step_in_the_closed_loop(tmp_path):
+    """``--controller c-rti``: the generated C step, built for the run, drives the paper
+    case in the compiled loop with the torques of rti (within 1e-6 Nm)."""
+    import numpy as np
+
+    from steerguard.bench import sim as bench_sim
+    from steerguard.control import codegen
+    from steerguard.experiment import build_controller
+    from steerguard.scenario import load_scenario
+    from steerguard.sim.loop import simulate
+
+    if codegen.find_compiler() is None:
+        pytest.skip("no C compiler (set CC, or install cc, gcc or clang)")
+    sc = load_scenario("paper")
+    with bench_sim._controller(sc, "c-rti") as ctrl:
+        assert ctrl.kind == "c-rti"
+        log_c = simulate(sc, ctrl)
+    ref = simulate(sc, build_controller(sc, "rti"))
+    assert np.max(np.abs(log_c.tau_cmd - ref.tau_cmd)) < 1e-6
+
 def test_rectangle_distance():
     import numpy as np
 

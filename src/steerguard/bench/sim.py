@@ -11,10 +11,12 @@ and their ratio is the speed-up of the compiled loop.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import statistics
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -150,10 +152,14 @@ def time_both(sc, kind: str, repeats: int) -> tuple[list[float], ...]:
     (compiled, reference, compiled_cpu, reference_cpu) : tuple of list of float
         Wall times [s] and thread CPU times [s].
     """
-    from ..experiment import build_controller
     from ..sim.loop import simulate
 
-    ctrl = build_controller(sc, kind)
+    with _controller(sc, kind) as ctrl:
+        return _alternate(sc, ctrl, repeats, simulate)
+
+
+def _alternate(sc, ctrl, repeats: int, simulate) -> tuple[list[float], ...]:
+    """The timing loop of :func:`time_both` for one built controller."""
     simulate(sc, ctrl)  # warm-up: calibration cache, the compiled library, first calls
     simulate(sc, ctrl, fast=False)
     walls: dict[bool, list[float]] = {True: [], False: []}
@@ -167,12 +173,46 @@ def time_both(sc, kind: str, repeats: int) -> tuple[list[float], ...]:
     return walls[True], walls[False], cpus[True], cpus[False]
 
 
+C_CONTROLLER = "c-rti"
+"""The controller kind of this benchmark that is not in the registry: the generated C RTI
+step (``steerguard codegen``, DAQP), compiled with the system C compiler into a temporary
+folder for the run, behind the same measurement validator as every MPC."""
+
+
+@contextlib.contextmanager
+def _controller(sc, kind: str):
+    """The controller of ``kind`` for ``sc`` (:data:`C_CONTROLLER`: the generated C step,
+    built for this run and removed after it)."""
+    from ..experiment import build_controller
+
+    if kind != C_CONTROLLER:
+        yield build_controller(sc, kind)
+        return
+    from ..control import codegen
+    from ..control.guarded import GuardedController
+    from ..control.validation import MeasurementValidator
+
+    if codegen.find_compiler() is None:
+        raise SystemExit(f"steerguard bench sim: --controller {C_CONTROLLER} needs a C "
+                         "compiler (set CC, or install cc, gcc or clang)")
+    with tempfile.TemporaryDirectory(prefix="steerguard-bench-") as folder:
+        codegen.generate(folder, vehicle=sc.vehicle, steering=sc.steering, mpc=sc.mpc,
+                         qp="daqp")
+        lib = codegen.build_library(folder)
+        c = codegen.CompiledController(lib, vehicle=sc.vehicle, steering=sc.steering,
+                                       mpc=sc.mpc, safety=sc.safety, road=sc.road,
+                                       idm=sc.idm)
+        yield GuardedController(c, MeasurementValidator(sc.validation), monitor=None)
+
+
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``steerguard bench sim``."""
     ap.add_argument("--json", metavar="FILE", help="also write the result as JSON to FILE")
     ap.add_argument("--scenario", default="paper", help="scenario name or file (default paper)")
-    ap.add_argument("--controller", default="rti", choices=("rti", "exact", "none"),
-                    help="controller kind (default rti)")
+    ap.add_argument("--controller", default="rti",
+                    choices=("rti", "rti-daqp", "exact", "none", C_CONTROLLER),
+                    help=f"controller kind (default rti; {C_CONTROLLER}: the generated C "
+                         "step of steerguard codegen, built for the run)")
     ap.add_argument("--repeats", type=int, default=21,
                     help="timed runs per loop (default 21)")
 
