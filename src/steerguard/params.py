@@ -24,7 +24,7 @@ __all__ = [
     "PlantParams", "RoadParams", "SafetyParams", "SteeringParams", "TargetSpec",
     "ValidationParams", "VehicleParams", "RobotParams",
     "BEHAVIOURS", "DIRECTIONS", "MANEUVERS", "PERCEIVING", "MAX_PROBE_AMPLITUDE",
-    "R171_OVERRIDE_TORQUE", "TYRES", "MONITOR_PROFILES", "monitor_profile",
+    "R171_OVERRIDE_TORQUE", "OVERRIDE_RULES", "TYRES", "MONITOR_PROFILES", "monitor_profile",
     "EGO_SPEED_RANGE", "MAX_DURATION", "MAX_GAP", "MAX_SPEED", "PLANT_RATE_STEP",
 ]
 
@@ -736,6 +736,9 @@ class FaultParams:
 
 # -------------------------------------------------------------------- the EPS-side safety monitor
 
+OVERRIDE_RULES = ("level", "torque-time")
+"""Override rules of :class:`MonitorParams` (``override_rule``)."""
+
 R171_OVERRIDE_TORQUE = 9.25
 """Largest torque a driver may need to override a corrective steering function [Nm]:
 UN R79 / R171 allow at most 50 N at the rim, 9.25 Nm at a 185 mm rim radius."""
@@ -785,6 +788,24 @@ class MonitorParams:
     -0.7 Nm (the car entered the TV's box for 1.1 s). The stiff driver of
     ``stiff-driver.toml``, who insists, passes 3.5 Nm at 3.46 s and a resisting driver
     (``[driver] resist_torque``) at once; 3.5 Nm is still far below R171's 9.25 Nm."""
+    override_rule: str = "level"
+    """How an override is told from a reflex (:data:`OVERRIDE_RULES`). ``"level"``: any
+    reading opposing the assistance by more than ``override_torque`` latches it (panda's
+    rule). ``"torque-time"``: a deliberate override is an effort, not a spike: the excess
+    of the opposing torque over ``override_torque`` is accumulated, a one-sided CUSUM
+    ``S_k = max(0, S_{k-1} + (|tau_d|_opp,k - override_torque) dt_k)`` (``|tau_d|_opp`` is
+    |tau_d| while it opposes the assistance, else 0, so S drains at ``override_torque``
+    Nm when he does not push), and the override latches once ``S >= override_impulse``, or
+    at once when the opposing torque reaches ``override_peak`` (at most
+    R171_OVERRIDE_TORQUE: overriding never needs more than 50 N at the rim). A driver who
+    holds ``override_torque + d`` against the assistance gets his way within
+    ``override_impulse / d``."""
+    override_impulse: float = 0.6
+    """Torque-time integral of the opposing excess that latches the override under
+    ``override_rule = "torque-time"`` [Nm s] (unused by ``"level"``)."""
+    override_peak: float = R171_OVERRIDE_TORQUE
+    """Opposing torque that latches the override at once under ``"torque-time"`` [Nm]
+    (unused by ``"level"``); at most R171_OVERRIDE_TORQUE, above ``override_torque``."""
     release_torque: float = 1.0
     """The override ends once |tau_d| stays below this [Nm] ... """
     release_time: float = 0.5
@@ -842,6 +863,12 @@ class MonitorParams:
                f"<= {R171_OVERRIDE_TORQUE} Nm (UN R79/R171 override effort)")
         _check(self, "release_torque", self.release_torque < self.override_torque,
                "< override_torque")
+        _check(self, "override_rule", self.override_rule in OVERRIDE_RULES,
+               f"one of {', '.join(OVERRIDE_RULES)}")
+        _positive(self, "override_impulse")
+        _check(self, "override_peak",
+               self.override_torque <= self.override_peak <= R171_OVERRIDE_TORQUE,
+               f"override_torque to {R171_OVERRIDE_TORQUE} Nm (UN R79/R171 override effort)")
 
 
 MONITOR_PROFILES: dict[str, MonitorParams] = {

@@ -150,6 +150,7 @@ class SafetyMonitor:
         self._out = 0.0  # last output [Nm]
         self._hist: deque[tuple[float, float]] = deque()  # (t, out) within the window
         self._overridden = False
+        self._effort = 0.0  # CUSUM of the opposing excess, override_rule "torque-time" [Nm s]
         self._quiet_since: float | None = None  # start of |tau_d| < release_torque [s]
         n = self.params.driver_samples
         self._drv: deque[float] = deque([0.0] * n, maxlen=n)  # last driver torques [Nm]
@@ -354,7 +355,17 @@ class SafetyMonitor:
         req = req if math.isfinite(req) else 0.0
         opposes = ((abs(prev) > _NO_TORQUE and prev * tau_d < 0.0)
                    or (abs(req) > _NO_TORQUE and req * tau_d < 0.0))
-        if opposes and abs(tau_d) > p.override_torque:
+        if p.override_rule == "torque-time":
+            # One-sided CUSUM of the opposing torque's excess over override_torque: a
+            # reflex of the arms (a short spike) drains away, a held effort latches.
+            opp = abs(tau_d) if opposes and math.isfinite(tau_d) else 0.0
+            self._effort = max(0.0, self._effort + (opp - p.override_torque)
+                               * min(elapsed, p.dt_max))
+            latch = self._effort >= p.override_impulse or opp >= p.override_peak
+        else:
+            latch = opposes and abs(tau_d) > p.override_torque
+        if latch:
             self._overridden = True
             self._quiet_since = None
+            self._effort = 0.0
             self._c["overrides"] += 1
