@@ -15,7 +15,7 @@ from steerguard.record import PLAN_COLUMNS, RunLog
 
 def test_run_writes_the_outputs(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["run", "paper", "--out", str(out)]) == 0
+    assert main(["run", "paper", "--controller", "rti", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "intervention_start_s" in printed
     summary = json.loads((out / "summary.json").read_text())

@@ -2,7 +2,7 @@
 
 ::
 
-    steerguard run SCENARIO [--no-assist] [--controller KIND|rti-intent] [--out DIR]
+    steerguard run SCENARIO [--no-assist] [--controller KIND|PRESET] [--out DIR]
                             [--traffic ours|sumo] [--bus virtual|socketcan [--channel NAME]]
     steerguard scenarios
     steerguard plot DIR
@@ -194,7 +194,9 @@ def _plot(folder: Path, required: bool) -> list[Path]:
 
 def cmd_run(args) -> int:
     sc = _load(args.scenario)
-    kind = "none" if args.no_assist else (args.controller or sc.controller)
+    from .registry import RECOMMENDED
+
+    kind = "none" if args.no_assist else (args.controller or RECOMMENDED)
     name = kind
     from .experiment import with_preset
 
@@ -496,7 +498,7 @@ def _add_protocol(sub) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     from .experiment import traffic_models
-    from .registry import controller_names
+    from .registry import RECOMMENDED, controller_names
 
     _register_adapters()
     ap = _Parser(
@@ -516,8 +518,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-assist", action="store_true",
                    help="no assistance (the same as --controller none)")
     p.add_argument("--controller", choices=controller_names(), default=None,
-                   help="controller kind, or the preset rti-intent (default: the scenario's "
-                        "[controller] kind)")
+                   help=f"controller kind or preset (default: the recommended {RECOMMENDED}; "
+                        "rti is the paper's controller)")
     p.add_argument("--out", metavar="DIR", help="output folder for the run's files (a new "
                                                 "folder: an existing one is refused)")
     p.add_argument("--force", action="store_true",

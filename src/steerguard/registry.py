@@ -41,6 +41,7 @@ _KINDS: dict[str, str | Callable[..., Any]] = {
     "exact": "steerguard.control.factories:exact",
     "none": "steerguard.control.factories:none",
     "angle-mpc": "steerguard.control.factories:angle_mpc",
+    "rti-branch": "steerguard.control.robust:rti_branch",
 }
 
 PRESETS: dict[str, ControllerVariant] = {
@@ -53,13 +54,27 @@ PRESETS: dict[str, ControllerVariant] = {
         "the torque (reaction and blend), so the EV overshoots the bound by 0.2-0.3 m; "
         "the margin absorbs it. Measured on sweeps/paper-neighbourhood.toml: see "
         "docs/results/paper-neighbourhood.md."),
+    "rti-robust": ControllerVariant(
+        "rti-robust", "rti-branch",
+        (("controller.prediction", "intent"), ("safety.margin", 0.35),
+         ("monitor.override_rule", "torque-time"), ("monitor.override_torque", 3.5),
+         ("monitor.override_impulse", 0.6)),
+        "The recommended controller: the RTI torque MPC that chooses between abort and "
+        "finish (steerguard.control.robust: the finish branch, the target lane ahead of "
+        "the TV's box, whenever it is clear), its prediction the driver's largest recent "
+        "estimated torque held over the horizon whatever his reaction, a 0.35 m lateral "
+        "margin, and the monitor's torque-time override rule (a one-sided CUSUM of the "
+        "opposing torque over 3.5 Nm latching at 0.6 Nm s, or at once at 9.25 Nm) that "
+        "lets a reflex of the arms pass and a held effort override. Measured on "
+        "sweeps/driver-models.toml: see docs/results/driver-models.md."),
 }
 """Named controller variants beyond the paper, usable wherever a kind is (``run
 --controller``, a sweep's ``controllers``). The paper's own settings (prediction "paper",
 margin 0.1 m) stay the scenarios' defaults."""
 
-RECOMMENDED = "rti-intent"
-"""The controller recommended for use (a kind or a preset)."""
+RECOMMENDED = "rti-robust"
+"""The controller recommended for use (a kind or a preset); the default of ``steerguard
+run``."""
 
 
 def controller_kinds() -> tuple[str, ...]:

@@ -17,7 +17,7 @@ from ..params import IDMParams, RoadParams, SafetyParams, VehicleParams
 from ..road import has_lane, lane_of
 from ..state import TargetObservation
 
-__all__ = ["Bounds", "box_extent", "predict_targets", "lateral_bounds"]
+__all__ = ["Bounds", "box_extent", "predict_targets", "lateral_bounds", "finish_clear"]
 
 
 @dataclass(frozen=True)
@@ -206,3 +206,66 @@ def lateral_bounds(
     ey_max = centre + np.where(usable(home + 1), wide, narrow)
     ey_min = centre - np.where(usable(home - 1), wide, narrow)
     return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home)
+
+
+def finish_clear(
+    s0: float,
+    vx0: float,
+    targets: tuple[TargetObservation, ...],
+    lane: int,
+    n_steps: int,
+    Ts: float,
+    vehicle: VehicleParams,
+    safety: SafetyParams,
+    idm: IDMParams,
+    max_brake: float = float("inf"),
+) -> bool:
+    """Whether the EV, finishing its lane change into ``lane`` now, stays ahead of every
+    safety box (9) of that lane's TVs over ``n_steps`` steps of ``Ts``: the finish branch
+    of the bounds, the target lane ahead of the TV.
+
+    Once the EV is in ``lane`` a reacting TV behind it follows it, so the TVs are
+    predicted by the IDM (8a) with the EV (at constant speed) as a leader in ``lane``
+    (:func:`predict_targets` with ``ev_lane``); the EV is clear if its predicted s is
+    outside every box (9a), (9b) of a TV in ``lane`` at every step 0..n_steps.
+
+    Parameters
+    ----------
+    s0 : float
+        EV arc length at the solve [m].
+    vx0 : float
+        EV longitudinal speed at the solve [m/s], held constant.
+    targets : tuple of TargetObservation
+        The TVs at the solve.
+    lane : int
+        The lane the EV would finish in, relative to its starting lane [-].
+    n_steps : int
+        Steps of the check [-] (its horizon is ``n_steps * Ts``, may exceed the OCP's).
+    Ts : float
+        Step [s].
+    vehicle : VehicleParams
+        Car length [m] for the IDM gaps.
+    safety : SafetyParams
+        Safety box (9): d0 [m], time gap [s].
+    idm : IDMParams
+        IDM of the TV prediction.
+    max_brake : float, optional
+        Largest deceleration a TV of ``lane`` may need to follow the EV [m/s^2]; a
+        prediction that brakes harder at any step is not clear (default: any).
+
+    Returns
+    -------
+    bool
+        True when no box of a TV in ``lane`` covers the EV's predicted s and none of its
+        TVs brakes harder than ``max_brake``.
+    """
+    if not any(t.lane == lane for t in targets):
+        return True
+    s_tv, v_tv = predict_targets(targets, n_steps, Ts, idm, vehicle.length,
+                                 ev_s=s0, ev_v=vx0, ev_lane=lane)
+    s_ev = s0 + Ts * vx0 * np.arange(n_steps + 1)
+    d_rear, d_front = box_extent(v_tv, vx0, safety)
+    covered = (s_ev >= s_tv - d_rear) & (s_ev <= s_tv + d_front)
+    in_lane = np.array([t.lane == lane for t in targets])
+    brake = -np.diff(v_tv[in_lane], axis=1) / Ts
+    return not (bool(np.any(covered[in_lane])) or bool(np.any(brake > max_brake)))

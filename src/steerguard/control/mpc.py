@@ -317,6 +317,21 @@ class TorqueMPC(Controller):
 
     # -- the step ------------------------------------------------------------------------
 
+    def _bounds(self, zeta0: np.ndarray, obs: Observation):
+        """The lateral bounds (10) of this solve (a subclass may choose other bounds).
+
+        Parameters
+        ----------
+        zeta0 : numpy.ndarray
+            Measured state, laid out as :class:`~steerguard.state.X`.
+        obs : Observation
+            The observation of the solve (its targets).
+        """
+        return lateral_bounds(
+            float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX]), obs.targets,
+            self.mpc.N, self.mpc.Ts, self.road, self.vehicle, self.safety, self.idm,
+        )
+
     def step(self, obs: Observation) -> Command:
         """One solve: bounds, OCP, fallbacks, guard (the :meth:`Controller.step` protocol:
         ``mpc.moves_per_solve`` torques [Nm], each held ``mpc.Ts`` [s])."""
@@ -329,10 +344,7 @@ class TorqueMPC(Controller):
             return self._moves.switched_off(u_prev)
 
         zeta0 = np.asarray(obs.state, dtype=float)
-        b = lateral_bounds(
-            float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX]), obs.targets, N, mp.Ts,
-            self.road, self.vehicle, self.safety, self.idm,
-        )
+        b = self._bounds(zeta0, obs)
         model, w = self.adaptation.model(obs, u_prev, N, mp.Ts)
         # A probing torque (identification only, off by default) is added to the OCP's
         # moves, not planned: the OCP's u_{-1} is its own last move, without the probe. The

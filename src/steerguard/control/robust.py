@@ -1,0 +1,198 @@
+"""The torque MPC that chooses between abort and finish (the ``rti-branch`` kind; the
+recommended preset ``rti-robust`` runs it with the intent-aware prediction).
+
+The paper's bounds (10) admit one way out of a conflict: back into the home lane. When the
+driver is already well into his lane change and could finish it ahead of the TV's safety
+box (9), pushing him back turns him into the box instead (a sweep's ``induced`` class).
+:class:`BranchingMPC` therefore has two branches of bounds at every solve:
+
+- *abort*: the bounds (10) of :func:`~.constraints.lateral_bounds`;
+- *finish*: the target lane's bounds ahead of its TVs, available once the EV's CoG is at
+  least ``finish_offset`` from its home lane's centre toward a neighbouring lane and
+  :func:`~.constraints.finish_clear` holds: with the TVs of that lane following the EV
+  (IDM (8a) with the EV as leader), the EV stays ahead of every box (9) over
+  ``finish_horizon`` and no TV brakes harder than ``finish_brake``. Its bounds are (10)
+  without that lane's TVs (the EV may use both lanes).
+
+The finish branch's feasible set contains the abort branch's, so its optimal cost (13a)
+is never higher: the rule "the feasible branch with the lower cost" takes the finish
+branch whenever it is safe, and solves one OCP per step (no second QP). The prediction
+is the controller's own (``prediction = "intent"``: the driver's estimated torque carried
+over the horizon with no reaction to the torque, the worst case of the reactions abort,
+partial and none).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..params import IdentificationParams, IntentParams, SteeringParams
+from ..road import has_lane, lane_of
+from ..state import Observation, X
+from .adaptation import W_MAX, Adaptation, make_adaptation
+from .constraints import Bounds, finish_clear, lateral_bounds
+from .mpc import TorqueMPC
+
+__all__ = ["BranchingMPC", "HoldingAdaptation", "rti_branch", "FINISH_OFFSET",
+           "FINISH_HORIZON", "FINISH_BRAKE", "HOLD_TIME"]
+
+FINISH_OFFSET = 1.0
+"""CoG offset from the home lane's centre from which the finish branch is considered [m]
+(the body of a 1.86 m car crosses the line of a 3.4 m lane at 0.77 m)."""
+FINISH_HORIZON = 3.0
+"""Horizon of the finish branch's check against the TVs' boxes [s]."""
+FINISH_BRAKE = 2.0
+"""Largest deceleration a TV may need to follow the finishing EV [m/s^2] (our assumption:
+firm but ordinary braking, above the IDM's comfortable 1.15 m/s^2)."""
+
+
+HOLD_TIME = 1.5
+"""How long the robust prediction holds the driver's largest recent torque [s]."""
+
+
+class HoldingAdaptation(Adaptation):
+    """The intent-aware prediction made independent of the driver's reaction: every solve's
+    driver torques ``w_i`` of (7') are at least (in the direction of his manoeuvre) the
+    largest ``w_0`` estimated over the last ``hold_time``.
+
+    The intent estimator sees what the driver does *with* the assistance: a driver who
+    yields in proportion to the felt torque (or whose target returns as it fades) looks
+    like one who gave up, so a controller that believes it lets go and he steers back into
+    the conflict. Holding his largest recent torque predicts him as if he had not reacted,
+    whichever reaction he has (abort, partial, none); once he really aborted the hold
+    expires after ``hold_time``.
+
+    Parameters
+    ----------
+    identifier, intent
+        As for :class:`~.adaptation.Adaptation`.
+    hold_time : float, optional
+        Length of the window of the held torque [s].
+    """
+
+    def __init__(self, identifier=None, intent=None, hold_time: float = HOLD_TIME) -> None:
+        if not (math.isfinite(hold_time) and hold_time >= 0):
+            raise ValueError(f"HoldingAdaptation.hold_time = {hold_time!r}: expected a "
+                             "number >= 0 s")
+        self.hold_time = float(hold_time)
+        super().__init__(identifier, intent)
+
+    def reset(self, steering: SteeringParams) -> None:
+        """Forget everything learned and the held torques (a new run).
+
+        Parameters
+        ----------
+        steering : SteeringParams
+            The controller's model (7): J_eq [kg m^2], b_eq [Nm s/rad], k_eq [Nm/rad].
+        """
+        super().reset(steering)
+        self._held: list[tuple[float, float]] = []  # (t [s], w_0 [Nm]) of the window
+
+    def model(self, obs: Observation, u_prev: float, N: int, Ts: float):
+        """:meth:`Adaptation.model`, with ``w`` raised to the held torque (class docstring).
+
+        Parameters
+        ----------
+        obs : Observation
+            The solve's observation.
+        u_prev : float
+            The torque applied over the last interval [Nm].
+        N : int
+            Prediction horizon [-].
+        Ts : float
+            Prediction step [s].
+        """
+        model, w = super().model(obs, u_prev, N, Ts)
+        if w is None or not len(w):
+            return model, w
+        t = float(obs.t)
+        self._held = [(ti, wi) for ti, wi in self._held if ti >= t - self.hold_time]
+        self._held.append((t, float(w[0])))
+        peak = max(self._held, key=lambda e: abs(e[1]))[1]
+        if peak > 0.0:
+            w = np.maximum(w, peak)
+        elif peak < 0.0:
+            w = np.minimum(w, peak)
+        return model, np.clip(w, -W_MAX, W_MAX)
+
+
+class BranchingMPC(TorqueMPC):
+    """:class:`TorqueMPC` with the abort and finish branches of the bounds (module
+    docstring).
+
+    Parameters
+    ----------
+    finish_offset : float, optional
+        CoG offset from the home lane's centre [m] from which finishing is considered.
+    finish_horizon : float, optional
+        Horizon of the finish check [s].
+    finish_brake : float, optional
+        Largest TV deceleration the finish branch may ask for [m/s^2].
+    **params
+        Keyword arguments of :class:`TorqueMPC`.
+    """
+
+    def __init__(self, finish_offset: float = FINISH_OFFSET,
+                 finish_horizon: float = FINISH_HORIZON, finish_brake: float = FINISH_BRAKE,
+                 **params) -> None:
+        for name, v in (("finish_offset", finish_offset), ("finish_horizon", finish_horizon),
+                        ("finish_brake", finish_brake)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"BranchingMPC.{name} = {v!r}: expected a positive number")
+        self.finish_offset = float(finish_offset)
+        self.finish_horizon = float(finish_horizon)
+        self.finish_brake = float(finish_brake)
+        super().__init__(**params)
+        self.kind = "rti-branch"
+
+    def reset(self) -> None:
+        """Forget the plan and the branch counts (a new run)."""
+        super().reset()
+        self.finish_solves = 0
+        """Solves that took the finish branch since the last reset [-]."""
+
+    def _bounds(self, zeta0: np.ndarray, obs: Observation) -> Bounds:
+        """The finish branch's bounds when it is available and clear, else (10)."""
+        ey0, s0, vx0 = float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX])
+        w = self.road.lane_width
+        home = lane_of(self.road, ey0)
+        off = ey0 - home * w
+        if abs(off) >= self.finish_offset and obs.targets:
+            lane = home + (1 if off > 0 else -1)
+            n = max(1, round(self.finish_horizon / self.mpc.Ts))
+            if has_lane(self.road, lane) and finish_clear(
+                    s0, vx0, obs.targets, lane, n, self.mpc.Ts, self.vehicle, self.safety,
+                    self.idm, self.finish_brake):
+                self.finish_solves += 1
+                others = tuple(t for t in obs.targets if t.lane != lane)
+                return lateral_bounds(ey0, s0, vx0, others, self.mpc.N, self.mpc.Ts,
+                                      self.road, self.vehicle, self.safety, self.idm)
+        return super()._bounds(zeta0, obs)
+
+
+def rti_branch(steering: SteeringParams = SteeringParams(), identify: bool = False,
+               prediction: str = "paper", identification: IdentificationParams | None = None,
+               intent: IntentParams = IntentParams(), probe: float = 0.0,
+               hold_time: float = HOLD_TIME, **params) -> BranchingMPC:
+    """:class:`BranchingMPC` with the real-time iteration (qpOASES), its adaptation built
+    from the options.
+
+    Parameters
+    ----------
+    steering : SteeringParams
+        The model (7) of the prediction, and the identification's prior.
+    identify, prediction, identification, intent, probe
+        The options of :func:`~steerguard.control.adaptation.make_adaptation`.
+    hold_time : float, optional
+        With ``prediction = "intent"``: the window of :class:`HoldingAdaptation` [s]; 0:
+        the intent estimate as it is.
+    **params
+        The other keyword arguments of :class:`BranchingMPC` and :class:`TorqueMPC`.
+    """
+    adaptation = make_adaptation(steering, identify, prediction, identification, intent,
+                                 probe)
+    if adaptation.intent is not None and hold_time > 0:
+        adaptation = HoldingAdaptation(adaptation.identifier, adaptation.intent, hold_time)
+    return BranchingMPC(steering=steering, solver="rti", adaptation=adaptation, **params)
