@@ -36,7 +36,7 @@ from .constraints import Bounds, finish_clear, lateral_bounds
 from .mpc import TorqueMPC
 
 __all__ = ["BranchingMPC", "HoldingAdaptation", "rti_branch", "FINISH_OFFSET",
-           "FINISH_HORIZON", "FINISH_BRAKE", "HOLD_TIME"]
+           "FINISH_HORIZON", "FINISH_BRAKE", "HOLD_TIME", "W_MARGIN", "ACTING_NM"]
 
 FINISH_OFFSET = 1.0
 """CoG offset from the home lane's centre from which the finish branch is considered [m]
@@ -50,6 +50,11 @@ firm but ordinary braking, above the IDM's comfortable 1.15 m/s^2)."""
 
 HOLD_TIME = 1.5
 """How long the robust prediction holds the driver's largest recent torque [s]."""
+W_MARGIN = 0.0
+"""Robust margin on the held driver torque while the assistance acts [Nm]. Off: 1.5 and
+3.0 Nm changed no case of the tuning set (docs/results/driver-models.md)."""
+ACTING_NM = 0.05
+"""The assistance acts when its last torque exceeds this [Nm] (the classes' threshold)."""
 
 
 class HoldingAdaptation(Adaptation):
@@ -70,13 +75,21 @@ class HoldingAdaptation(Adaptation):
         As for :class:`~.adaptation.Adaptation`.
     hold_time : float, optional
         Length of the window of the held torque [s].
+    w_margin : float, optional
+        While the assistance acts (its last torque above ``ACTING_NM``), the held torque is
+        raised by this much in the direction of his manoeuvre [Nm]: a driver who does not
+        give up closes his own steering loop against the torque and pushes harder than
+        his estimate so far (partial, none, resist), so the plan keeps the torque up
+        until the conflict is over instead of letting it fade as he seems to yield.
     """
 
-    def __init__(self, identifier=None, intent=None, hold_time: float = HOLD_TIME) -> None:
-        if not (math.isfinite(hold_time) and hold_time >= 0):
-            raise ValueError(f"HoldingAdaptation.hold_time = {hold_time!r}: expected a "
-                             "number >= 0 s")
+    def __init__(self, identifier=None, intent=None, hold_time: float = HOLD_TIME,
+                 w_margin: float = W_MARGIN) -> None:
+        for name, v in (("hold_time", hold_time), ("w_margin", w_margin)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"HoldingAdaptation.{name} = {v!r}: expected a number >= 0")
         self.hold_time = float(hold_time)
+        self.w_margin = float(w_margin)
         super().__init__(identifier, intent)
 
     def reset(self, steering: SteeringParams) -> None:
@@ -111,6 +124,8 @@ class HoldingAdaptation(Adaptation):
         self._held = [(ti, wi) for ti, wi in self._held if ti >= t - self.hold_time]
         self._held.append((t, float(w[0])))
         peak = max(self._held, key=lambda e: abs(e[1]))[1]
+        if abs(u_prev) > ACTING_NM and peak != 0.0:
+            peak += math.copysign(self.w_margin, peak)
         if peak > 0.0:
             w = np.maximum(w, peak)
         elif peak < 0.0:
@@ -175,7 +190,8 @@ class BranchingMPC(TorqueMPC):
 def rti_branch(steering: SteeringParams = SteeringParams(), identify: bool = False,
                prediction: str = "paper", identification: IdentificationParams | None = None,
                intent: IntentParams = IntentParams(), probe: float = 0.0,
-               hold_time: float = HOLD_TIME, **params) -> BranchingMPC:
+               hold_time: float = HOLD_TIME, w_margin: float = W_MARGIN,
+               **params) -> BranchingMPC:
     """:class:`BranchingMPC` with the real-time iteration (qpOASES), its adaptation built
     from the options.
 
@@ -188,11 +204,14 @@ def rti_branch(steering: SteeringParams = SteeringParams(), identify: bool = Fal
     hold_time : float, optional
         With ``prediction = "intent"``: the window of :class:`HoldingAdaptation` [s]; 0:
         the intent estimate as it is.
+    w_margin : float, optional
+        The robust margin of :class:`HoldingAdaptation` [Nm].
     **params
         The other keyword arguments of :class:`BranchingMPC` and :class:`TorqueMPC`.
     """
     adaptation = make_adaptation(steering, identify, prediction, identification, intent,
                                  probe)
     if adaptation.intent is not None and hold_time > 0:
-        adaptation = HoldingAdaptation(adaptation.identifier, adaptation.intent, hold_time)
+        adaptation = HoldingAdaptation(adaptation.identifier, adaptation.intent, hold_time,
+                                       w_margin)
     return BranchingMPC(steering=steering, solver="rti", adaptation=adaptation, **params)
