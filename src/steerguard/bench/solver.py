@@ -180,6 +180,20 @@ def _stats(times_ms: Sequence[float], diffs: Sequence[float],
     return out
 
 
+def _wall_timed(obj, attr: str, sink: list[float]) -> None:
+    """Wrap ``obj.attr`` so that each call appends its wall time [ms] to ``sink``."""
+    f = getattr(obj, attr)
+
+    def timed(*args):
+        t0 = time.perf_counter()
+        try:
+            return f(*args)
+        finally:
+            sink.append(1e3 * (time.perf_counter() - t0))
+
+    setattr(obj, attr, timed)
+
+
 def _cpu_timed(obj, attr: str, sink: list[float]) -> None:
     """Wrap ``obj.attr`` so that each call appends its thread CPU time [ms] to ``sink``:
     on a machine shared with other jobs the wall-time tail is the scheduler's, the CPU
@@ -198,7 +212,10 @@ def _cpu_timed(obj, attr: str, sink: list[float]) -> None:
 
 DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "gn", "sqp", "exact", "do-mpc", "c-daqp")
 """Methods of the default run (``rti-qrqp`` and ``c-qrqp`` on request: milliseconds)."""
-METHODS = (*DEFAULT_METHODS, "rti-qrqp", "c-qrqp")
+METHODS = (*DEFAULT_METHODS, "rti-qrqp", "c-qrqp", "rti-robust")
+"""``rti-robust``: the recommended controller's MPC (:mod:`steerguard.control.robust`, with
+the held intent-aware prediction), timed as its solve plus its choice of the bounds'
+branch (the finish check), which the other methods do not have."""
 
 
 def _build_c(mpc: MPCParams, qp: str, folder: Path):
@@ -243,6 +260,7 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
     tmp = Path(tempfile.mkdtemp(prefix="steerguard-bench-c-"))
     built: dict[str, tuple] = {}
     todo: dict[str, object] = {}
+    branch_ms: list[float] = []  # rti-robust's choice of the bounds' branch, per call [ms]
     for name in methods:
         if name == "rti2":
             todo[name] = TorqueMPC(mpc=mpc, solver="rti", sqp_steps=2)
@@ -255,6 +273,12 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
                 continue
             built[name] = _build_c(mpc, name[2:], tmp / name)
             todo[name] = built[name][0]
+        elif name == "rti-robust":
+            from ..control.robust import rti_branch
+
+            todo[name] = rti_branch(mpc=mpc, prediction="intent",
+                                    safety=dataclasses.replace(SafetyParams(), margin=0.35))
+            _wall_timed(todo[name], "_bounds", branch_ms)
         else:
             todo[name] = TorqueMPC(mpc=mpc, solver=name)
     methods = todo
@@ -283,8 +307,11 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
                         u0 = method.solve(obs)
                         ms = 1e3 * (time.perf_counter() - t0)
                     else:
+                        n_b = len(branch_ms) if name == "rti-robust" else 0
                         cmd = method.step(obs)
                         u0, ms = float(cmd.moves[0]), cmd.info.solve_ms
+                        if name == "rti-robust":  # plus the branch choice of this step
+                            ms += sum(branch_ms[n_b:])
                     if rep > 0:
                         times.append(ms)
                         diffs.append(abs(u0 - ref))
