@@ -28,6 +28,11 @@ Guarantees, for any input (NaN, inf, huge, wrong type) and any sequence of time 
    ``fade_inactive`` off, zero at once while inactive (panda: no torque without
    ``controls_allowed``).
 
+The override is latched by panda's level rule (``override_rule = "level"``: a driver torque
+opposing the assistance beyond ``override_torque``) or, with ``"torque-time"``, by a
+one-sided CUSUM of the opposing excess that lets a reflex of the arms pass and latches a
+held effort within ``override_impulse / excess`` (at once at ``override_peak``).
+
 Options for a production EPS (all off by default, set by a profile of
 :data:`MONITOR_PROFILES`, e.g. ``vw-mqb`` with openpilot's VW MQB limits): frames
 (``frame_period``: limits per frame like the panda's, the output held between frames),
