@@ -432,3 +432,25 @@ def test_latched_reference_limits_like_the_panda():
     # Latched at 0 (t = 0), relatched at the first frame more than 0.25 s later (0.3 s).
     assert outs[:7] == pytest.approx([0, 0.25, 0.3, 0.3, 0.3, 0.3, 0.3])
     assert outs[7] == pytest.approx(0.55) and outs[8] == pytest.approx(0.6)
+
+
+def test_torque_time_override_rule_latches_a_held_push_not_a_spike():
+    """override_rule = "torque-time": a one-sided CUSUM of the opposing excess over
+    override_torque latches at override_impulse (or at once at override_peak); a spike
+    drains away (tests/test_override_rule.py has the rest)."""
+    p = MonitorParams(override_rule="torque-time", override_impulse=0.6)
+    m = SafetyMonitor(p)
+    t = ramp(m, -4.0, dt=0.01)
+    for _ in range(10):  # 6 Nm for 0.1 s: 0.25 Nm s of excess
+        t += 0.01
+        assert not m.filter(t, -4.0, 6.0, 20.0, True).overridden
+    for _ in range(100):  # hands on, below the level: the CUSUM drains
+        t += 0.01
+        assert not m.filter(t, -4.0, 2.0, 20.0, True).overridden
+    n = 0
+    while not m.filter(t := t + 0.01, -4.0, 5.5, 20.0, True).overridden:
+        n += 1  # 2 Nm of excess: 0.6 Nm s in 0.3 s
+    assert n == pytest.approx(30, abs=1)
+    m.reset()
+    t = ramp(m, -4.0, dt=0.01)
+    assert m.filter(t + 0.01, -4.0, p.override_peak, 20.0, True).overridden
