@@ -214,8 +214,9 @@ DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "gn", "sqp", "exact", "do-mpc", "c
 """Methods of the default run (``rti-qrqp`` and ``c-qrqp`` on request: milliseconds)."""
 METHODS = (*DEFAULT_METHODS, "rti-qrqp", "c-qrqp", "rti-robust")
 """``rti-robust``: the recommended controller's MPC (:mod:`steerguard.control.robust`, with
-the held intent-aware prediction), timed as its solve plus its choice of the bounds'
-branch (the finish check), which the other methods do not have."""
+the held intent-aware prediction), timed as its solve plus its finish check
+(:func:`~steerguard.control.constraints.finish_clear`), which the other methods do not
+have."""
 
 
 def _build_c(mpc: MPCParams, qp: str, folder: Path):
@@ -274,11 +275,14 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
             built[name] = _build_c(mpc, name[2:], tmp / name)
             todo[name] = built[name][0]
         elif name == "rti-robust":
-            from ..control.robust import rti_branch
+            from ..control import robust
 
-            todo[name] = rti_branch(mpc=mpc, prediction="intent",
-                                    safety=dataclasses.replace(SafetyParams(), margin=0.35))
-            _wall_timed(todo[name], "_bounds", branch_ms)
+            todo[name] = robust.rti_branch(
+                mpc=mpc, prediction="intent",
+                safety=dataclasses.replace(SafetyParams(), margin=0.35))
+            # its extra work: the finish check (the bounds (10) are outside the timed
+            # region for every method, as for rti)
+            _wall_timed(robust, "finish_clear", branch_ms)
         else:
             todo[name] = TorqueMPC(mpc=mpc, solver=name)
     methods = todo
