@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ..params import (
+    C_MONITOR_UNSUPPORTED,
     IDMParams,
     MonitorParams,
     MPCParams,
@@ -111,9 +112,7 @@ def generate(out: str | os.PathLike, vehicle: VehicleParams = VehicleParams(),
     """
     monitor = MonitorParams() if monitor is None else monitor
     paper = MonitorParams()
-    options = ("fade_inactive", "frame_period", "quantum", "rt_latch", "driver_factor",
-               "driver_allowance", "motor_max_error")
-    extra = [o for o in options if getattr(monitor, o) != getattr(paper, o)]
+    extra = [o for o in C_MONITOR_UNSUPPORTED if getattr(monitor, o) != getattr(paper, o)]
     if extra:  # the C monitor implements the paper profile's semantics only
         raise CodegenError(f"monitor profile {monitor.profile!r}: {', '.join(extra)} not "
                            "implemented in the generated C monitor (the paper profile's "

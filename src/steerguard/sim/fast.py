@@ -46,7 +46,7 @@ import numpy as np
 
 from ..control.base import Controller
 from ..control.guard import MonitorCounters, MonitorParams
-from ..params import IDMParams
+from ..params import C_MONITOR_UNSUPPORTED, IDMParams
 from ..record.log import RunLog
 from ..scenario.schema import Scenario
 from ..state import NX, STATE_FIELDS, X
@@ -64,10 +64,6 @@ _P_NAMES = ("DT", "T0", "GAIN", "LANE_WIDTH", "WIDTH", "LENGTH",
 """The compiled loop's parameters, in the order of its parameter vector (``SGF_P_*``)."""
 _P = {n: i for i, n in enumerate(_P_NAMES)}
 
-_MONITOR_OPTIONS = ("fade_inactive", "frame_period", "quantum", "rt_latch", "driver_factor",
-                    "driver_allowance", "motor_max_error")
-"""Monitor options the C monitor does not implement (it has the paper profile's rules;
-its limits may be changed)."""
 
 _CFLAGS = ("-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-ffp-contract=off", "-fPIC",
            "-shared")
@@ -142,7 +138,7 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
     if f.sensor_faults or f.theta_noise or f.nan_rate:
         return "sensor faults ([faults])"
     paper = MonitorParams()
-    extra = [o for o in _MONITOR_OPTIONS if getattr(sc.monitor, o) != getattr(paper, o)]
+    extra = [o for o in C_MONITOR_UNSUPPORTED if getattr(sc.monitor, o) != getattr(paper, o)]
     if extra:
         return f"monitor profile {sc.monitor.profile!r} sets {', '.join(extra)}"
     if os.environ.get("STEERGUARD_FAST_LOOP", "1") == "0":
