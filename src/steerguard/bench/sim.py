@@ -210,7 +210,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--json", metavar="FILE", help="also write the result as JSON to FILE")
     ap.add_argument("--scenario", default="paper", help="scenario name or file (default paper)")
     ap.add_argument("--controller", default="rti",
-                    choices=("rti", "rti-daqp", "exact", "none", C_CONTROLLER),
+                    choices=("rti", "exact", "none", C_CONTROLLER),
                     help=f"controller kind (default rti; {C_CONTROLLER}: the generated C "
                          "step of steerguard codegen, built for the run)")
     ap.add_argument("--repeats", type=int, default=21,
