@@ -61,7 +61,9 @@ def test_the_shipped_highway_sweep_covers_five_scenes_ten_starts_both_sides():
         want = {s for s, n in (("left", sc.road.lanes_left), ("right", sc.road.lanes_right))
                 if n > 0}
         assert sides == want, name
-    assert "rti-intent" in sw.controllers and "rti" in sw.controllers
+    from steerguard.registry import RECOMMENDED
+
+    assert RECOMMENDED in sw.controllers and "rti" in sw.controllers
 
 
 def test_a_scene_sweep_runs_and_reports(tmp_path):
