@@ -48,7 +48,7 @@ from ..analysis.metrics import INTERVENTION_NM, summarize
 from ..experiment import run_scenario, with_preset
 from ..params import MPCParams, RoadParams, SteeringParams, VehicleParams
 from ..record.log import RunLog, write_atomic
-from ..registry import PRESETS, controller_kinds
+from ..registry import PRESETS, RECOMMENDED, controller_kinds
 from ..scenario import read_scenario, scenario_from_dict, scenario_to_dict
 from ..scenario.schema import ScenarioError
 from ..sim.driver import PERCEIVING, arms_for
@@ -62,8 +62,9 @@ __all__ = ["RECOMMENDED_CONTROLLER", "DRIVER_MODELS", "MatrixParams", "Criteria"
 PROTOCOL = "euroncap-elk-overtaking"
 """The protocol's name on the command line."""
 
-RECOMMENDED_CONTROLLER = "rti-intent"
-"""The controller the protocol runs by default (a kind or a preset of
+RECOMMENDED_CONTROLLER = RECOMMENDED
+"""The controller the protocol runs by default: the project's recommended one
+(:data:`steerguard.registry.RECOMMENDED`, a kind or a preset of
 :data:`steerguard.registry.PRESETS`)."""
 
 
