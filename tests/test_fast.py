@@ -217,6 +217,27 @@ def test_override_latch_and_release_counted_alike():
     assert ref.record.monitor["overrides"] > 0 and ref.record.monitor["override_s"] > 0
 
 
+def test_the_recommended_controller_with_the_torque_time_rule_gives_the_same_log():
+    """rti-robust (the torque-time override rule, rti-branch) on the paper case: the
+    compiled loop runs it (no fallback) and gives today's log."""
+    sc, kind = with_preset(_paper(), "rti-robust")
+    assert sc.monitor.override_rule == "torque-time" and fast.unsupported(sc) is None
+    ref, new = _both(_paper(), "rti-robust")
+    _assert_same(ref, new)
+
+
+@pytest.mark.parametrize("peak", [9.25, 0.9])
+def test_torque_time_latch_and_release_counted_alike(peak):
+    """The torque-time rule with a low allowance: the held opposition latches by its
+    impulse (or at once by a low peak) and releases, alike in both loops."""
+    mon = dataclasses.replace(MonitorParams(), override_rule="torque-time",
+                              override_torque=0.4, override_impulse=0.1, override_peak=peak,
+                              release_torque=0.3, release_time=0.2)
+    ref, new = _both(_paper(monitor=mon))
+    _assert_same(ref, new)
+    assert ref.record.monitor["overrides"] > 0 and ref.record.monitor["override_s"] > 0
+
+
 def test_divergence_raises_the_same_error(monkeypatch):
     """A state beyond 1e6: both loops end the run with the same SimulationError."""
     import steerguard.sim.world as world

@@ -25,8 +25,8 @@ __all__ = [
     "PlantParams", "RoadParams", "RoadProfile", "SafetyParams", "SteeringParams", "TargetSpec",
     "ValidationParams", "VehicleParams", "RobotParams", "RecordedVehicle", "ReplayParams",
     "BEHAVIOURS", "DIRECTIONS", "MANEUVERS", "PERCEIVING", "MAX_PROBE_AMPLITUDE",
-    "R171_OVERRIDE_TORQUE", "OVERRIDE_RULES", "C_MONITOR_UNSUPPORTED", "TYRES",
-    "MONITOR_PROFILES", "monitor_profile",
+    "R171_OVERRIDE_TORQUE", "OVERRIDE_RULES", "C_MONITOR_UNSUPPORTED", "c_monitor_defines",
+    "TYRES", "MONITOR_PROFILES", "monitor_profile",
     "EGO_SPEED_RANGE", "MAX_DURATION", "MAX_GAP", "MAX_SPEED", "PLANT_RATE_STEP",
 ]
 
@@ -911,11 +911,33 @@ OVERRIDE_RULES = ("level", "torque-time")
 """Override rules of :class:`MonitorParams` (``override_rule``)."""
 
 C_MONITOR_UNSUPPORTED = ("fade_inactive", "frame_period", "quantum", "rt_latch",
-                         "driver_factor", "driver_allowance", "motor_max_error",
-                         "override_rule")
+                         "driver_factor", "driver_allowance", "motor_max_error")
 """Options of :class:`MonitorParams` the C monitor (the generated controller's and the
-compiled loop's) does not implement: it has the paper profile's rules, with the level
-override rule; its limits may be changed."""
+compiled loop's) does not implement: it has the paper profile's rules and both override
+rules; its limits may be changed (:func:`c_monitor_defines`)."""
+
+
+def c_monitor_defines(monitor: MonitorParams) -> dict[str, tuple[float, str]]:
+    """The C monitor's compile-time parameters for ``monitor``: ``{name: (value, unit)}``
+    (``SG_MON_OVERRIDE_RULE``: 0 for the level rule, 1 for torque-time).
+
+    Parameters
+    ----------
+    monitor : MonitorParams
+        The monitor's limits and override rule.
+    """
+    m = monitor
+    return {
+        "SG_MON_TAU_MAX": (m.tau_max, "Nm"), "SG_MON_RATE_UP": (m.rate_up, "Nm/s"),
+        "SG_MON_RATE_DOWN": (m.rate_down, "Nm/s"), "SG_MON_WINDOW": (m.window, "s"),
+        "SG_MON_WINDOW_DELTA": (m.window_delta, "Nm"), "SG_MON_V_MIN": (m.v_min, "m/s"),
+        "SG_MON_OVERRIDE_TORQUE": (m.override_torque, "Nm"),
+        "SG_MON_OVERRIDE_RULE": (float(OVERRIDE_RULES.index(m.override_rule)), "-"),
+        "SG_MON_OVERRIDE_IMPULSE": (m.override_impulse, "Nm s"),
+        "SG_MON_OVERRIDE_PEAK": (m.override_peak, "Nm"),
+        "SG_MON_RELEASE_TORQUE": (m.release_torque, "Nm"),
+        "SG_MON_RELEASE_TIME": (m.release_time, "s"), "SG_MON_DT_MAX": (m.dt_max, "s"),
+    }
 
 R171_OVERRIDE_TORQUE = 9.25
 """Largest torque a driver may need to override a corrective steering function [Nm]:

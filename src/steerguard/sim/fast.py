@@ -46,7 +46,7 @@ import numpy as np
 
 from ..control.base import Controller
 from ..control.guard import MonitorCounters, MonitorParams
-from ..params import C_MONITOR_UNSUPPORTED, IDMParams
+from ..params import C_MONITOR_UNSUPPORTED, IDMParams, c_monitor_defines
 from ..record.log import RunLog
 from ..scenario.schema import Scenario
 from ..state import NX, STATE_FIELDS, X
@@ -183,12 +183,7 @@ def _sources(plant, monitor: MonitorParams) -> dict[str, str]:
     fn = ca.Function("sgf_plant", [xin], [plant._step_fn(xin)])
     cg = ca.CodeGenerator("sgf_plant.c", {"casadi_int": "long long int"})
     cg.add(fn)
-    mon = {"SG_MON_TAU_MAX": monitor.tau_max, "SG_MON_RATE_UP": monitor.rate_up,
-           "SG_MON_RATE_DOWN": monitor.rate_down, "SG_MON_WINDOW": monitor.window,
-           "SG_MON_WINDOW_DELTA": monitor.window_delta, "SG_MON_V_MIN": monitor.v_min,
-           "SG_MON_OVERRIDE_TORQUE": monitor.override_torque,
-           "SG_MON_RELEASE_TORQUE": monitor.release_torque,
-           "SG_MON_RELEASE_TIME": monitor.release_time, "SG_MON_DT_MAX": monitor.dt_max}
+    mon = {k: v for k, (v, _) in c_monitor_defines(monitor).items()}
     lines = ["/* Written by steerguard.sim.fast: the parameters of this build. */",
              "#ifndef SGF_CONFIG_H", "#define SGF_CONFIG_H"]
     lines += [f"#define {k} {_c(v)}" for k, v in mon.items()]

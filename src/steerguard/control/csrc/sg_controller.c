@@ -130,6 +130,7 @@ void sg_monitor_reset(sg_monitor_t* m) {
   m->overridden = 0;
   m->quiet = 0;
   m->quiet_since = 0.0;
+  m->effort = 0.0;
   m->steps = m->abs_clips = m->rate_limited = m->window_limited = 0;
   m->bad_inputs = m->clock_faults = m->overrides = 0;
   m->override_s = 0.0;
@@ -159,9 +160,22 @@ static void sg_update_override(sg_monitor_t* m, double t, double elapsed, double
   double r = isfinite(req) ? req : 0.0;
   int opposes = (fabs(prev) > SG_NO_TORQUE && prev * tau_d < 0.0)
                 || (fabs(r) > SG_NO_TORQUE && r * tau_d < 0.0);
-  if (opposes && fabs(tau_d) > SG_MON_OVERRIDE_TORQUE) {
+  int latch;
+  if (SG_MON_OVERRIDE_RULE > 0.5) {
+    /* torque-time: a one-sided CUSUM of the opposing torque's excess over the allowance
+     * (guard.py): a reflex of the arms drains away, a held effort latches. */
+    double opp = (opposes && isfinite(tau_d)) ? fabs(tau_d) : 0.0;
+    double e = m->effort + (opp - SG_MON_OVERRIDE_TORQUE)
+                               * (elapsed < SG_MON_DT_MAX ? elapsed : SG_MON_DT_MAX);
+    m->effort = e > 0.0 ? e : 0.0;
+    latch = m->effort >= SG_MON_OVERRIDE_IMPULSE || opp >= SG_MON_OVERRIDE_PEAK;
+  } else {
+    latch = opposes && fabs(tau_d) > SG_MON_OVERRIDE_TORQUE; /* level: panda's rule */
+  }
+  if (latch) {
     m->overridden = 1;
     m->quiet = 0;
+    m->effort = 0.0;
     m->overrides++;
   }
 }

@@ -80,6 +80,7 @@ typedef struct {
   int overridden;          /* the driver override is latched */
   int quiet;               /* |tau_d| < release_torque since quiet_since */
   double quiet_since;      /* [s] */
+  double effort;           /* CUSUM of the opposing excess, torque-time override rule [Nm s] */
   /* Totals since reset, as steerguard.control.guard.MonitorCounters [-] (override_s [s]) */
   long steps, abs_clips, rate_limited, window_limited, bad_inputs, clock_faults, overrides;
   double override_s;
