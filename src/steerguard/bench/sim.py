@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..docfill import CLI_ENTRY, fill_doc
+from ..registry import PRESETS
 
 __all__ = ["run", "main", "time_runs", "time_both", "format_table"]
 
@@ -56,10 +57,14 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 21,
         ``repeats``, ``load_avg`` (1-minute load average at the start and the end) [-],
         ``cpus``, ``python``, ``machine``.
     """
+    from ..experiment import with_preset
     from ..scenario import load_scenario
     from ..sim.fast import unsupported
 
     sc = load_scenario(scenario)
+    name = kind
+    if kind in PRESETS:  # a preset: its scenario keys, then its kind
+        sc, kind = with_preset(sc, kind)
     load0 = _load()
     walls, refs, cpu, cpu_ref = time_both(sc, kind, repeats)
     med, ref = statistics.median(walls), statistics.median(refs)
@@ -80,7 +85,7 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 21,
         "fast_loop": unsupported(sc),
         "sim_s": sc.duration,
         "scenario": sc.name,
-        "controller": kind,
+        "controller": name,
         "repeats": len(walls),
         "load_avg": [load0, _load()],
         "cpus": os.cpu_count(),
@@ -210,9 +215,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--json", metavar="FILE", help="also write the result as JSON to FILE")
     ap.add_argument("--scenario", default="paper", help="scenario name or file (default paper)")
     ap.add_argument("--controller", default="rti",
-                    choices=("rti", "exact", "none", C_CONTROLLER),
-                    help=f"controller kind (default rti; {C_CONTROLLER}: the generated C "
-                         "step of steerguard codegen, built for the run)")
+                    choices=("rti", "exact", "none", C_CONTROLLER, *PRESETS),
+                    help=f"controller kind or preset (default rti; {C_CONTROLLER}: the "
+                         "generated C step of steerguard codegen, built for the run)")
     ap.add_argument("--repeats", type=int, default=21,
                     help="timed runs per loop (default 21)")
 
