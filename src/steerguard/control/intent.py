@@ -121,6 +121,8 @@ class IntentEstimator:
         self._Qc = np.diag([0.0, (self.params.model_torque_psd / J) ** 2, 0.0,
                             self.params.intent_accel_psd**2])
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # Measurement noise of th and th' [rad^2, (rad/s)^2], the update's R.
+        self._R = np.diag([self.params.theta_std**2, self.params.theta_dot_std**2])
 
     def reset(self) -> None:
         """Forget the state; the intent estimate returns to zero."""
@@ -154,8 +156,7 @@ class IntentEstimator:
         ----------
         {eps_sample}
         """
-        z = np.array([theta, theta_dot], dtype=float)
-        if not (np.all(np.isfinite(z)) and math.isfinite(tau_c)):
+        if not (math.isfinite(theta) and math.isfinite(theta_dot) and math.isfinite(tau_c)):
             return
         p = self.params
         if restarts(self._t, t, p.max_gap):
@@ -174,8 +175,9 @@ class IntentEstimator:
         x = Ad @ self._x + Bd * tau_c
         P = Ad @ self._P @ Ad.T + Qd
         # Update with th, th' (H selects the first two states).
-        S = P[:2, :2] + np.diag([p.theta_std**2, p.theta_dot_std**2])
+        S = P[:2, :2] + self._R
         K = np.linalg.solve(S, P[:2, :]).T
+        z = np.array([theta, theta_dot], dtype=float)
         x = x + K @ (z - x[:2])
         P = P - K @ P[:2, :]
         self._x, self._P, self._u = x, 0.5 * (P + P.T), tau_c
