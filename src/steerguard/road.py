@@ -54,8 +54,7 @@ def curvature_at(road: RoadParams, s):
         i, w = pr.at(s)
         return (1.0 - w) * pr.kappa[i] + w * pr.kappa[i + 1]
     ss, kk, _ = road.profile.arrays()
-    k = np.interp(s, ss, kk)
-    return float(k) if np.ndim(s) == 0 else k
+    return np.interp(s, ss, kk)
 
 
 def boundaries_at(road: RoadParams, s=0.0) -> np.ndarray:
@@ -138,30 +137,25 @@ def lane_span(road: RoadParams, lane: int, s=0.0):
             return lo, hi
         return np.full(np.shape(s), lo), np.full(np.shape(s), hi)
     j = lane + road.lanes_right
-    if np.ndim(s) == 0:  # plain floats from the two rows (fast at every step)
+    if np.ndim(s) == 0:  # plain floats from the rows it needs (fast at every step)
         rows = road.profile.boundaries
         i, f = road.profile.at(s)
         last = len(rows) - 1
 
         def edge(r: int) -> float:
             return (1.0 - f) * rows[r][i] + f * rows[r][i + 1]
-
-        if j < 0:
-            return edge(0) + j * w, edge(0) + (j + 1) * w
-        if j >= last:
-            return edge(last) + (j - last) * w, edge(last) + (j - last + 1) * w
-        return edge(j), edge(j + 1)
-    b = _interp_rows(road, s)
-    last = b.shape[0] - 1
-    if j < 0:
-        lo, hi = b[0] + (j * w), b[0] + (j + 1) * w
-    elif j >= last:
-        lo, hi = b[last] + (j - last) * w, b[last] + (j - last + 1) * w
     else:
-        lo, hi = b[j], b[j + 1]
-    if np.ndim(s) == 0:
-        return float(lo), float(hi)
-    return lo, hi
+        b = _interp_rows(road, s)
+        last = b.shape[0] - 1
+
+        def edge(r: int) -> np.ndarray:
+            return b[r]
+    # Beyond the outermost boundaries: virtual lanes of the nominal width.
+    if j < 0:
+        return edge(0) + j * w, edge(0) + (j + 1) * w
+    if j >= last:
+        return edge(last) + (j - last) * w, edge(last) + (j - last + 1) * w
+    return edge(j), edge(j + 1)
 
 
 def lane_centre(road: RoadParams, lane: int, s=0.0):

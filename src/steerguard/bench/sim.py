@@ -159,22 +159,17 @@ def time_both(sc, kind: str, repeats: int) -> tuple[list[float], ...]:
     """
     from ..sim.loop import simulate
 
-    with _controller(sc, kind) as ctrl:
-        return _alternate(sc, ctrl, repeats, simulate)
-
-
-def _alternate(sc, ctrl, repeats: int, simulate) -> tuple[list[float], ...]:
-    """The timing loop of :func:`time_both` for one built controller."""
-    simulate(sc, ctrl)  # warm-up: calibration cache, the compiled library, first calls
-    simulate(sc, ctrl, fast=False)
     walls: dict[bool, list[float]] = {True: [], False: []}
     cpus: dict[bool, list[float]] = {True: [], False: []}
-    for i in range(max(1, repeats)):
-        for compiled in ((True, False) if i % 2 == 0 else (False, True)):
-            c0, t0 = time.thread_time(), time.perf_counter()
-            simulate(sc, ctrl, fast=None if compiled else False)
-            walls[compiled].append(time.perf_counter() - t0)
-            cpus[compiled].append(time.thread_time() - c0)
+    with _controller(sc, kind) as ctrl:
+        simulate(sc, ctrl)  # warm-up: calibration cache, the compiled library, first calls
+        simulate(sc, ctrl, fast=False)
+        for i in range(max(1, repeats)):
+            for compiled in ((True, False) if i % 2 == 0 else (False, True)):
+                c0, t0 = time.thread_time(), time.perf_counter()
+                simulate(sc, ctrl, fast=None if compiled else False)
+                walls[compiled].append(time.perf_counter() - t0)
+                cpus[compiled].append(time.thread_time() - c0)
     return walls[True], walls[False], cpus[True], cpus[False]
 
 

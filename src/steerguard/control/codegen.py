@@ -52,6 +52,7 @@ from ..params import (
     c_monitor_defines,
 )
 from ..state import NX, Command, Observation, StepInfo, X
+from ..toolchain import find_compiler
 from .base import Controller
 from .constraints import lateral_bounds
 from .mpc import _rti_solver
@@ -205,14 +206,6 @@ def _daqp_files() -> tuple[list[Path], Path, Path]:
         raise CodegenError(f"DAQP's headers or {_DAQP_LIB} are not in the installed CasADi "
                            f"({root}); generate with qp='qrqp' (no library needed)")
     return headers, lib, licence
-
-
-def find_compiler() -> str | None:
-    """The system C compiler (``$CC``, else ``cc``, ``gcc``, ``clang``), None if none."""
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
 
 
 def _compile(folder: Path, args: list[str], cc: str | None, link: bool = True) -> None:

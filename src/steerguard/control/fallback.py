@@ -91,6 +91,36 @@ class SolveResult:
     message: str
     plan_x: np.ndarray | None = None
 
+    @classmethod
+    def from_step(cls, out: np.ndarray, N: int, n_state: int, iterations: int,
+                  step_tol: float | None = None) -> SolveResult:
+        """The result of an RTI step function's output vector ``out = [w (N + 1), cost,
+        vec(states) ((N + 1) n_state)]``, followed with ``step_tol`` by the last
+        Gauss-Newton step's largest torque change [Nm]; not ok when that exceeds
+        ``step_tol`` (not converged).
+
+        Parameters
+        ----------
+        out : numpy.ndarray
+            The step's output (a copy: the result keeps views of it).
+        N : int
+            Horizon [steps].
+        n_state : int
+            States per step of the rollout [-].
+        iterations : int
+            Gauss-Newton steps of the solve [-].
+        step_tol : float, optional
+            Largest torque change of the last step for a converged solve [Nm].
+        """
+        nw = N + 1
+        n = nw + 1 + (N + 1) * n_state
+        ok, msg = True, ""
+        if step_tol is not None and not out[n] <= step_tol:
+            ok, msg = False, (f"not converged: the last Gauss-Newton step moved a torque by "
+                              f"{out[n]:.3g} Nm > {step_tol:g} Nm")
+        return cls(out[:nw], float(out[nw]), iterations, ok, msg,
+                   out[nw + 1:n].reshape(N + 1, n_state))
+
 
 def shift_plan(w: np.ndarray, n: int, N: int) -> np.ndarray:
     """Drop the first ``n`` inputs of the plan ``w = [U, eps]`` (``U`` of length ``N``),

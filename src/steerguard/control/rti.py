@@ -269,10 +269,4 @@ class CondensedRTI:
         self._in_p[:] = p
         self._eval()
         out = self._out.copy()  # the buffer is overwritten by the next call
-        nw, n = self._nw, self._n_out
-        ok, msg = True, ""
-        if self.step_tol is not None and not out[n] <= self.step_tol:
-            ok, msg = False, (f"not converged: the last Gauss-Newton step moved a torque by "
-                              f"{out[n]:.3g} Nm > {self.step_tol:g} Nm")
-        return SolveResult(out[:nw], float(out[nw]), self.sqp_steps, ok, msg,
-                           out[nw + 1:n].reshape(self.N + 1, self.n_state))
+        return SolveResult.from_step(out, self.N, self.n_state, self.sqp_steps, self.step_tol)

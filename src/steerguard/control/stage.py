@@ -426,16 +426,10 @@ class StageRTI:
         with _quiet():
             self._eval()
         out = self._out.copy()  # the buffer is overwritten by the next call
-        nw, n = self._nw, self._n_out
-        if not np.all(np.isfinite(out[:n])):
+        if not np.all(np.isfinite(out[:self._n_out])):
             nan.message = f"{self.qp_plugin} failed (non-finite solution)"
             return nan
-        ok, msg = True, ""
-        if self.step_tol is not None and not out[n] <= self.step_tol:
-            ok, msg = False, (f"not converged: the last Gauss-Newton step moved a torque by "
-                              f"{out[n]:.3g} Nm > {self.step_tol:g} Nm")
-        return SolveResult(out[:nw], float(out[nw]), self.sqp_steps, ok, msg,
-                           out[nw + 1:n].reshape(self.N + 1, NX))
+        return SolveResult.from_step(out, self.N, NX, self.sqp_steps, self.step_tol)
 
 
 FATROP_OPTIONS: dict = {"print_level": 0, "tol": 1e-9, "mu_init": 1e-6, "bound_push": 1e-8,

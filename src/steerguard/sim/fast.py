@@ -27,7 +27,6 @@ says why, once per reason (a ``RuntimeWarning``).
 from __future__ import annotations
 
 import ctypes
-import functools
 import hashlib
 import math
 import os
@@ -50,6 +49,7 @@ from ..params import C_MONITOR_UNSUPPORTED, IDMParams, c_monitor_defines
 from ..record.log import RunLog
 from ..scenario.schema import Scenario
 from ..state import NX, STATE_FIELDS, X
+from ..toolchain import find_compiler
 
 __all__ = ["unsupported", "cache_dir", "compiled_library", "simulate_compiled",
            "lane_change_rollout",
@@ -145,20 +145,6 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
         return _OFF
     if find_compiler() is None:
         return "no C compiler (set CC, or install cc, gcc or clang)"
-    return None
-
-
-def find_compiler() -> str | None:
-    """The system C compiler (``$CC``, else ``cc``, ``gcc``, ``clang``), None if none
-    (looked up once per ``$CC`` and ``$PATH``)."""
-    return _which(os.environ.get("CC"), os.environ.get("PATH"))
-
-
-@functools.lru_cache(maxsize=8)
-def _which(cc: str | None, path: str | None) -> str | None:
-    for name in (cc, "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return shutil.which(name)
     return None
 
 
