@@ -80,19 +80,26 @@ def _locked(folder: Path) -> bool:
 
 @pytest.mark.slow
 def test_1_two_sweeps_at_once_one_runs_the_other_is_refused(tmp_path):
-    # 60 runs: long enough (also with the compiled loop) for the second sweep to find the
-    # first one still running.
+    # The first sweep is stopped (SIGSTOP) as soon as it holds the folder and resumed once
+    # the second has been refused: the second always finds it running, however fast the
+    # machine (no race on the sweep's duration).
     sw, out = small_sweep(tmp_path, samples=30, duration=12.0), tmp_path / "out"
     a = subprocess.Popen(_sweep_cmd(sw, out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
+    stopped = False
     try:
-        for _ in range(600):  # until the first sweep holds the folder
+        for _ in range(1200):  # until the first sweep holds the folder
             if _locked(out) or a.poll() is not None:
                 break
-            time.sleep(0.05)
+            time.sleep(0.005)
         assert a.poll() is None, a.communicate()
+        os.kill(a.pid, signal.SIGSTOP)
+        stopped = True
+        assert _locked(out)
         b = subprocess.run(_sweep_cmd(sw, out), capture_output=True, text=True, timeout=120)
     finally:
+        if stopped:
+            os.kill(a.pid, signal.SIGCONT)
         out_a, err_a = a.communicate(timeout=300)
     assert b.returncode == 2 and "another sweep" in b.stderr
     assert len(b.stderr.strip().splitlines()) == 1
