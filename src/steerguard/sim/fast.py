@@ -12,8 +12,13 @@ solves; Python is left with what must be Python: the controller's ``observe`` (b
 after each interval, in the same order as today's), its ``step``, the sensors' sample at
 each solve and the log.
 
-The road's curvature is an input of every fine step of the compiled function (here the
-road's constant curvature at every step), not a constant of the code.
+The road's curvature is an input of every fine step of the compiled function (the road's
+constant curvature at every step), not a constant of the code. On a road profile
+(``[road.profile]``) the C reads the profile along the EV's s as :mod:`steerguard.road` does
+(curvature, lane centres, lanes). Recorded traffic (``[replay]``, not reactive) is a known
+function of time, independent of the EV: its rows of the log are filled here in one pass
+(:meth:`~steerguard.sim.replay.ReplayTraffic.trajectory`), the sensors read it at each
+solve, and the C never sees it (nothing the EV does depends on it).
 
 The compiled library is built on first use (the system C compiler: ``$CC``, ``cc``,
 ``gcc`` or ``clang``) into the cache folder :func:`cache_dir`, under the SHA-256 of its
@@ -47,9 +52,11 @@ from ..control.base import Controller
 from ..control.guard import MonitorCounters, MonitorParams
 from ..params import C_MONITOR_UNSUPPORTED, IDMParams, c_monitor_defines
 from ..record.log import RunLog
+from ..road import curvature_at
 from ..scenario.schema import Scenario
 from ..state import NX, STATE_FIELDS, X
 from ..toolchain import find_compiler
+from .replay import ReplayTraffic
 
 __all__ = ["unsupported", "cache_dir", "compiled_library", "simulate_compiled",
            "lane_change_rollout",
@@ -60,7 +67,8 @@ _P_NAMES = ("DT", "T0", "GAIN", "LANE_WIDTH", "WIDTH", "LENGTH",
             "THRESHOLD", "REACTION_TIME", "BLEND_TIME", "LAG_A", "THR_EY", "THR_RATE",
             "LANE_CHANGE", "YIELDS",
             "ARM_K", "ARM_B", "ARM_J", "ARM_COMP",
-            "IDM_A", "IDM_B", "IDM_D0", "IDM_T", "IDM_DELTA", "IDM_BMAX")
+            "IDM_A", "IDM_B", "IDM_D0", "IDM_T", "IDM_DELTA", "IDM_BMAX",
+            "FF_SLOPE", "KAPPA0")
 """The compiled loop's parameters, in the order of its parameter vector (``SGF_P_*``)."""
 _P = {n: i for i, n in enumerate(_P_NAMES)}
 
@@ -106,7 +114,8 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
     """Why the compiled loop cannot run ``scenario`` (one line), or None if it can.
 
     It runs the paper's driver without perception delay, co-contraction or resistance, our
-    IDM traffic, a monitor profile without the production options (frames, quantisation,
+    IDM traffic or recorded traffic replayed (not reactive), a constant road or a road
+    profile, a monitor profile without the production options (frames, quantisation,
     latched reference, driver or motor limits, ``fade_inactive`` off) and no fault of the
     measurement path (``eps_gain`` and solver failures are fine).
 
@@ -123,10 +132,9 @@ def unsupported(scenario: Scenario, traffic=None) -> str | None:
         return "external traffic (only the built-in IDM traffic is compiled)"
     if sc.robot is not None:
         return "the steering robot drives"
-    if sc.replay is not None:
-        return "recorded traffic ([replay]: only the built-in IDM traffic is compiled)"
-    if sc.road.profile is not None:
-        return "a road profile ([road.profile]: the curvature along s is looked up per step)"
+    if sc.replay is not None and sc.replay.reactive:
+        return "[replay] reactive = true (the IDM takes over recorded vehicles as the EV enters"\
+               " their lane: not compiled)"
     if dp.model != "paper":
         return f"driver.model = {dp.model!r} (only the paper's driver is compiled)"
     if dp.lk_delay > 0.0:
@@ -265,7 +273,10 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.sgf_reset.argtypes = [vp]
     lib.sgf_run.restype = ctypes.c_int
     lib.sgf_run.argtypes = [vp, ctypes.c_int, ctypes.c_int, dp, dp, dp, dp, dp, dp, dp, dp,
-                            ctypes.POINTER(ctypes.c_ubyte)]
+                            dp, ctypes.POINTER(ctypes.c_ubyte)]
+    lib.sgf_set_road.restype = ctypes.c_int
+    lib.sgf_set_road.argtypes = [vp, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                                 dp, dp, dp]
     lib.sgf_report.argtypes = [vp, dp]
 
 
@@ -287,7 +298,7 @@ def _vector(dp, road, vehicle, idm, drv, arm, dt: float, gain: float,
     vals = {
         "DT": dt, "T0": t0, "GAIN": gain, "LANE_WIDTH": road.lane_width,
         "WIDTH": vehicle.width, "LENGTH": vehicle.length,
-        "THETA_FF": drv.theta_ff, "AMPLITUDE": drv.amplitude, "G": drv._g, "W2": drv._w2,
+        "THETA_FF": drv._ff0, "AMPLITUDE": drv.amplitude, "G": drv._g, "W2": drv._w2,
         "ZW2": drv._2zw, "SIGN": dp.sign, "START": dp.start, "DURATION": dp.duration,
         "THRESHOLD": dp.threshold, "REACTION_TIME": dp.reaction_time,
         "BLEND_TIME": dp.blend_time, "LAG_A": lag, "THR_EY": dp.lk_threshold_ey,
@@ -297,6 +308,7 @@ def _vector(dp, road, vehicle, idm, drv, arm, dt: float, gain: float,
         "ARM_K": arm.k, "ARM_B": arm.b, "ARM_J": arm.J, "ARM_COMP": arm.comp,
         "IDM_A": idm.a, "IDM_B": idm.b, "IDM_D0": idm.d0, "IDM_T": idm.T,
         "IDM_DELTA": idm.delta, "IDM_BMAX": idm.b_max,
+        "FF_SLOPE": drv._ff_slope, "KAPPA0": drv._kappa0,
     }
     return np.array([float(vals[n]) for n in _P_NAMES])
 
@@ -348,7 +360,7 @@ def lane_change_rollout(plant, driver, arm, road, x0: np.ndarray, steps: int):
             raise MemoryError("the compiled loop could not allocate its state")
         try:
             bad = lib.sgf_run(ptr, 0, steps, _ptr(flat), _ptr(kappa), _ptr(trace), _ptr(tvs),
-                              _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(tvs),
+                              _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(tvs), _ptr(tvs),
                               _ptr(ubyte, ctypes.c_ubyte))
         finally:
             lib.sgf_free(ptr)
@@ -364,18 +376,29 @@ class _Compiled:
     def __init__(self, lib: ctypes.CDLL, world) -> None:
         tr = world.traffic
         self._lib = lib
-        self._keep = (_parameters(world), np.ascontiguousarray(tr.lane, dtype=np.intc),
-                      np.ascontiguousarray(tr.reacts, dtype=np.ubyte),
-                      np.ascontiguousarray(tr.v_des, dtype=float),
-                      np.ascontiguousarray(tr._s0, dtype=float),
-                      np.ascontiguousarray(tr._v0, dtype=float),
+        if isinstance(tr, ReplayTraffic):  # replayed outside the C (simulate_compiled)
+            n, lane, reacts, v_des, s0, v0 = 0, [], [], [], [], []
+        else:
+            n, lane, reacts, v_des, s0, v0 = tr.n, tr.lane, tr.reacts, tr.v_des, tr._s0, tr._v0
+        self._keep = (_parameters(world), np.ascontiguousarray(lane, dtype=np.intc),
+                      np.ascontiguousarray(reacts, dtype=np.ubyte),
+                      np.ascontiguousarray(v_des, dtype=float),
+                      np.ascontiguousarray(s0, dtype=float),
+                      np.ascontiguousarray(v0, dtype=float),
                       np.ascontiguousarray(world.x, dtype=float))
         P, lane, reacts, v_des, s0, v0, x0 = self._keep
-        self.ptr = lib.sgf_new(_ptr(P), tr.n, _ptr(lane, ctypes.c_int),
+        self.ptr = lib.sgf_new(_ptr(P), n, _ptr(lane, ctypes.c_int),
                                _ptr(reacts, ctypes.c_ubyte), _ptr(v_des), _ptr(s0), _ptr(v0),
                                _ptr(x0))
         if not self.ptr:
             raise MemoryError("the compiled loop could not allocate its state")
+        road = world.scenario.road
+        if road.profile is not None:
+            ss, kk, bb = (np.ascontiguousarray(a, dtype=float) for a in road.profile.arrays())
+            if lib.sgf_set_road(self.ptr, ss.size, bb.shape[0], road.lanes_right,
+                                road.lanes_left, _ptr(ss), _ptr(kk), _ptr(bb)) != 0:
+                self.close()
+                raise MemoryError("the compiled loop could not allocate its road profile")
 
     def report(self) -> np.ndarray:
         out = np.empty(_REPORT)
@@ -425,22 +448,30 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
     lib = compiled_library(world.plant, sc.monitor)
     run = _Compiled(lib, world)
     fn, ptr = lib.sgf_run, run.ptr
-    x_tr, tvs, tvv = trace.x, trace.tv_s, trace.tv_v
+    x_tr, tvs, tvv, tvey = trace.x, trace.tv_s, trace.tv_v, trace.tv_ey
     tauc, taucmd, taud = trace.tau_c, trace.tau_cmd, trace.tau_d
     ovr = trace.override.view(np.ubyte)
-    ptrs = (_ptr(x_tr), _ptr(tvs), _ptr(tvv), _ptr(tauc), _ptr(taucmd), _ptr(taud),
+    tr = world.traffic
+    replay = isinstance(tr, ReplayTraffic)
+    if replay:  # a function of time alone: every row at once; the C steps no TV
+        tvs[:], tvey[:], tvv[:] = tr.trajectory(K, dt)
+        none = np.zeros(0)
+        tv_ptrs = (_ptr(none),) * 3
+    else:
+        tv_ptrs = (_ptr(tvs), _ptr(tvv), _ptr(tvey))
+    ptrs = (_ptr(x_tr), *tv_ptrs, _ptr(tauc), _ptr(taucmd), _ptr(taud),
             _ptr(ovr, ctypes.c_ubyte))
+    road = sc.road
+    profiled = road.profile is not None
     kappa = np.full(per_solve, world.kappa)  # the curvature at each fine step [1/m]
     kappa_p = _ptr(kappa)
     seg = np.zeros(per_solve)
     seg_p = _ptr(seg)
-    tr = world.traffic
     observe, sensors, lanes = ctrl.observe, world.sensors, tr.lane
-    # IDM traffic keeps its lane centre on a constant road: e_y [m] is constant per TV.
-    tv_ey, tv_len, tv_wid = tr.ey, tr.length, tr.width
-    trace.tv_ey[:] = tv_ey
+    tv_len, tv_wid = tr.length, tr.width
     x_tr[0] = world.x
-    tvs[0], tvv[0] = world.traffic.s, world.traffic.v
+    if not replay:
+        tvs[0], tvv[0], tvey[0] = tr.s, tr.v, tr.ey
     tau_last = tau_d_meas = 0.0
     t_all = trace.t
     wall0 = time.perf_counter()
@@ -452,7 +483,13 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
                 xk = x_tr[k]
                 observe(t, float(xk[X.THETA]), float(xk[X.THETA_DOT]), tau_last, tau_d_meas,
                         float(xk[X.VX]))
-                sensors.record(t, xk, world.kappa, tau_d_meas, tvs[k], tvv[k], lanes, tv_ey,
+                # The world's curvature is that of the step before (World.advance sets it).
+                kap = curvature_at(road, float(x_tr[max(k - 1, 0), X.S])) if profiled \
+                    else world.kappa
+                if replay:
+                    tr.seek(k, dt)
+                    lanes = tr.lane
+                sensors.record(t, xk, kap, tau_d_meas, tvs[k], tvv[k], lanes, tvey[k],
                                tv_len, tv_wid)
                 cmd = ctrl.step(sensors.observe(t, tau_last))
                 moves = np.asarray(cmd.moves, dtype=float).ravel()
@@ -497,4 +534,8 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
     counters = {nm: (float(v) if nm == "override_s" else int(v))
                 for nm, v in zip(names, rep[NX + 3:NX + 11], strict=True)}
     world.x = x_tr[K].copy()
+    if profiled:
+        world.kappa = curvature_at(road, float(x_tr[K - 1, X.S])) if K else world.kappa
+    if replay:  # where the recording is at the end (the record's lanes)
+        tr.seek(K, dt)
     return run_log(sc, ctrl, world, trace, asdict(MonitorCounters(**counters)), wall)

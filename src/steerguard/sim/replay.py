@@ -132,6 +132,63 @@ class ReplayTraffic:
                                    for e, s in zip(self.ey, self.s, strict=True)], dtype=int)
         return self._lane
 
+    def seek(self, k: int, dt: float) -> None:
+        """Every vehicle where :meth:`step` puts it after ``k`` steps of ``dt`` [s] from
+        :meth:`reset`, in the non-reactive replay (a function of time alone).
+
+        Parameters
+        ----------
+        k : int
+            Steps from t = 0 [-].
+        dt : float
+            Time step [s].
+        """
+        if self.replay.reactive:
+            raise ValueError("ReplayTraffic.seek: a reactive replay depends on the EV")
+        self._k = int(k)
+        self._t = self._k * dt
+        self._set_recorded()
+
+    def trajectory(self, K: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """s [m], e_y [m] and speed [m/s] of every vehicle at steps 0..K of ``dt`` [s]
+        (rows, one column per vehicle): what :meth:`step` gives in the non-reactive replay,
+        the same operations on every step at once.
+
+        Parameters
+        ----------
+        K : int
+            Steps [-].
+        dt : float
+            Time step [s].
+        """
+        if self.replay.reactive:
+            raise ValueError("ReplayTraffic.trajectory: a reactive replay depends on the EV")
+        T, X = self._T, self._X
+        t = np.arange(K + 1) * dt
+        if self.n == 0:
+            empty = np.zeros((K + 1, 0))
+            return empty, empty.copy(), empty.copy()
+        if len(T) == 1:
+            j = np.zeros(K + 1, dtype=int)
+            w, dt_out = np.zeros(K + 1), t - T[0]
+        else:
+            last, first = t >= T[-1], t <= T[0]
+            inside = ~(last | first)
+            j = np.searchsorted(T, t, side="right") - 1
+            j[last], j[first] = len(T) - 2, 0
+            w, dt_out = np.zeros(K + 1), np.zeros(K + 1)
+            w[last], dt_out[last] = 1.0, t[last] - T[-1]
+            dt_out[first] = t[first] - T[0]
+            ji = j[inside]
+            w[inside] = (t[inside] - T[ji]) / (T[ji + 1] - T[ji])
+        kk = np.minimum(j + 1, len(T) - 1)
+        wc = w[:, None, None]
+        x = np.where(wc == 0.0, X[j], (1.0 - wc) * X[j] + wc * X[kk])
+        s, ey, v = x[:, 0], x[:, 1], x[:, 2]
+        out = dt_out != 0.0
+        s = np.where(out[:, None], s + self._moves * v * dt_out[:, None], s)
+        return s, ey, v
+
     def step(self, dt: float, ev_s: float, ev_ey: float, ev_v: float) -> None:
         """Advance every vehicle by ``dt`` [s]: the recorded ones along their recording, in
         reactive mode those behind the EV in a lane its body enters by the IDM.
