@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from steerguard.experiment import build_controller, with_preset
-from steerguard.params import DriverParams, MonitorParams, RoadParams, TargetSpec
+from steerguard.params import (
+    DriverParams,
+    MonitorParams,
+    RecordedVehicle,
+    ReplayParams,
+    RoadParams,
+    RoadProfile,
+    TargetSpec,
+)
 from steerguard.scenario import load_scenario
 from steerguard.sim import fast
 from steerguard.sim.loop import simulate
@@ -124,6 +133,10 @@ def test_what_is_not_compiled_says_why():
     mqb = _paper(monitor=dataclasses.replace(MonitorParams(), frame_period=0.02))
     assert "frame_period" in fast.unsupported(mqb)
     assert "external traffic" in fast.unsupported(sc, traffic=lambda s, s0: None)
+    reactive = dataclasses.replace(_replay_scene(), replay=dataclasses.replace(
+        _replay_scene().replay, reactive=True))
+    assert "reactive" in fast.unsupported(reactive)
+    assert fast.unsupported(_replay_scene()) is None
     with pytest.raises(ValueError, match="frame_period"):
         simulate(mqb, fast=True)
     short = dataclasses.replace(mqb, duration=1.0)
@@ -337,3 +350,87 @@ def test_scalar_tv_prediction_gives_the_numpy_bits(monkeypatch):
         ref_s, ref_v = C.predict_targets(tg, 10, 0.1, IDMParams(), 4.5, **ev)
         monkeypatch.setattr(C, "math", math)
         assert np.array_equal(fast_s, ref_s) and np.array_equal(fast_v, ref_v)
+
+
+# --------------------------------------------------- road profiles and recorded traffic
+
+_SCENES = Path(__file__).resolve().parents[1] / "sweeps" / "commonroad-scenes"
+
+
+def _profile(lane_ends: bool = True) -> RoadParams:
+    """Three lanes along s: straight, a left curve of 250 m radius, a right one of 400 m,
+    straight; the starting lane narrows from 3.5 to 3.1 m and the left lane ends (from 3.5 m
+    at s = 30 m to width 0 at s = 60 m, where the EV's lane change is) when ``lane_ends``."""
+    s = np.arange(-100.0, 405.0, 5.0)
+    k = np.interp(s, [0, 30, 50, 90, 110, 130, 170, 190, 400],
+                  [0, 0, 0.004, 0.004, 0, 0, -0.0025, 0, 0])
+    w0 = np.interp(s, [0, 60, 100, 400], [3.5, 3.5, 3.1, 3.1])
+    end = 0.0 if lane_ends else 3.5
+    w1 = np.interp(s, [0, 30, 60, 400], [3.5, 3.5, end, end])
+    rows = [-0.5 * w0 - 3.5, -0.5 * w0, 0.5 * w0, 0.5 * w0 + w1]
+    return RoadParams(lane_width=3.5, lanes_left=1, lanes_right=1, profile=RoadProfile(
+        s=tuple(s), kappa=tuple(k), boundaries=tuple(tuple(r) for r in rows)))
+
+
+@pytest.mark.parametrize("kind", ["rti", None])
+def test_a_road_profile_with_idm_traffic_gives_the_same_log(kind):
+    """Curvature, lane widths and a lane that ends along s: the plant's curvature, the
+    driver's lane centres and hold, the TVs' lane centres and (1f) factors, the EV's body
+    lanes (a lane of width 0 is not touched) all read along s in the C."""
+    tvs = (TargetSpec(lane=1, gap=-48.2, speed=20.0, desired_speed=20.0),
+           TargetSpec(lane=1, gap=-75.0, speed=21.0, desired_speed=23.0),
+           TargetSpec(lane=0, gap=30.0, speed=9.0, desired_speed=12.0),
+           TargetSpec(lane=-1, gap=-10.0, speed=12.0, desired_speed=14.0, reacts=False))
+    sc = _paper(targets=tvs, road=_profile(), duration=14.0)
+    assert fast.unsupported(sc) is None
+    ref, new = _both(sc, kind)
+    _assert_same(ref, new)
+    assert np.ptp(ref.tv_ey[:, 0]) > 1.0  # the TVs follow their lane's centre along s
+    if kind is not None:
+        assert ref.record.driver.yield_s is not None  # he yields: his lane read along s
+        assert np.abs(ref.tau_cmd).max() > 1.0
+
+
+def _replay_scene(road: RoadParams | None = None) -> object:
+    """Recorded traffic on a profile road: a car that changes from the left lane into the
+    EV's, a truck of its own size whose recording ends early, a car that enters late, a
+    static box and a car in the right lane."""
+    T = (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    vs = (RecordedVehicle(id=1, length=4.5, width=1.8, t=T,
+                          s=(-40.0, -20.0, 0.5, 21.0, 41.0, 61.0, 81.0),
+                          ey=(3.5, 3.5, 3.2, 2.0, 0.6, 0.1, 0.0),
+                          v=(20.0, 20.5, 20.5, 20.2, 20.0, 20.0, 20.0),
+                          heading=(0.0, 0.0, -0.05, -0.12, -0.08, -0.02, 0.0)),
+          RecordedVehicle(id=2, length=14.6, width=2.6, t=(0.0, 1.0, 2.0),
+                          s=(-70.0, -52.0, -34.5), ey=(3.5, 3.5, 3.45), v=(18.0, 17.5, 17.5)),
+          RecordedVehicle(id=3, length=4.2, width=1.7, t=(2.5, 3.5, 4.5),
+                          s=(60.0, 72.0, 84.5), ey=(0.05, 0.0, -0.1), v=(12.0, 12.5, 12.5)),
+          RecordedVehicle(id=4, length=2.0, width=1.0, t=(0.0,), s=(150.0,), ey=(-3.6,),
+                          v=(0.0,), static=True),
+          RecordedVehicle(id=5, length=4.8, width=1.9, t=T,
+                          s=(-5.0, 8.0, 21.0, 34.0, 47.0, 60.0, 73.0), ey=(-3.5,) * 7,
+                          v=(13.0,) * 7))
+    return _paper(road=road or _profile(lane_ends=False), targets=(), duration=10.0,
+                  replay=ReplayParams(vehicles=vs))
+
+
+@pytest.mark.parametrize("kind", ["rti", "rti-robust", None])
+def test_a_replay_with_a_lane_changing_vehicle_gives_the_same_log(kind):
+    """A recorded car that changes lanes (its lane at each solve read along s), vehicles
+    before, beyond and without samples, a static box, on a profile road."""
+    sc = _replay_scene()
+    ref, new = _both(sc, kind)
+    _assert_same(ref, new)
+    assert np.ptp(ref.tv_ey[:, 0]) > 3.0  # vehicle 1 changes lanes
+    assert ref.record.tv_length[1] == 14.6  # sizes of their own
+
+
+@pytest.mark.parametrize("scene", ["USA_US101-3_3_T-1", "USA_US101-10_2_T-1"])
+@pytest.mark.parametrize("kind", ["rti", None])
+def test_a_replayed_us101_scene_gives_the_same_log(scene, kind):
+    """The imported NGSIM scenes: recorded vehicles of their own sizes on a profile road."""
+    sc = load_scenario(str(_SCENES / f"{scene}.toml"))
+    assert fast.unsupported(sc) is None
+    ref, new = _both(sc, kind)
+    _assert_same(ref, new)
+    assert ref.tv_s.shape[1] >= 11
