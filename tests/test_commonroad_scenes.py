@@ -1,7 +1,9 @@
-"""The 12 real CommonRoad scenes of tests/data/commonroad: each imports with the default
+"""The 13 real CommonRoad scenes of tests/data/commonroad: each imports with the default
 settings and runs assisted and unassisted, or is refused with exit status 2 and one line
-naming what cannot be mapped (no traceback, no file). Replayed as recorded, every vehicle
-stays within 0.05 m of its recorded position at every step of the run."""
+naming what cannot be mapped (no traceback, no file); US101-29, refused by default (its
+planning problem's ego is on the slip road), imports with a recorded car as the ego.
+Replayed as recorded, every vehicle stays within 0.05 m of its recorded position at every
+step of the run."""
 
 from __future__ import annotations
 
@@ -32,8 +34,16 @@ from steerguard.state import X  # noqa: E402
 DATA = Path(__file__).parent / "data" / "commonroad"
 
 IMPORTS = ("DEU_A9-2_1_T-1", "DEU_A99-1_1_T-1", "DEU_Test-1_1_T-1", "USA_US101-10_2_T-1",
-           "USA_US101-1_1_T-1", "USA_US101-3_3_T-1")
+           "USA_US101-1_1_T-1", "USA_US101-3_3_T-1", "USA_US101-29_1_T-1")
 """The scenes with a same-direction lane beside the ego."""
+OPTIONS = {"USA_US101-29_1_T-1": {"ego_obstacle": 633}}
+"""Import options of a scene that needs them (as its sweeps/commonroad-scenes file was made):
+US101-29's planning problem starts on the slip road, 0.94 m off its centre line."""
+
+
+def _cli(name: str) -> list[str]:
+    return [a for k, v in OPTIONS.get(name, {}).items()
+            for a in (f"--{k.replace('_', '-')}", str(v))]
 REFUSED = {
     "DEU_Starnberg-1_1_T-1": "no planning problem, so no ego",
     "FRA_Anglet-1_1_T-1": "lanelet 85819 has no same-direction lane beside it (lanelet 85818 "
@@ -44,11 +54,12 @@ REFUSED = {
     "ZAM_Merge-1_1_T-1": "lanelet 718 has no same-direction lane beside it",
     "ZAM_Over-1_1": "lanelet 1000 has no same-direction lane beside it (lanelet 1001 on its "
                     "left runs the other way)",
+    "USA_US101-29_1_T-1": "the ego is -0.94 m off the centre line of lanelet 5",
 }
 
 
-def test_the_twelve_files_are_all_listed():
-    assert sorted(p.stem for p in DATA.glob("*.xml")) == sorted([*IMPORTS, *REFUSED])
+def test_the_files_are_all_listed():
+    assert sorted(p.stem for p in DATA.glob("*.xml")) == sorted({*IMPORTS, *REFUSED})
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +69,7 @@ def imported(tmp_path_factory):
     for name in IMPORTS:
         toml = root / f"{name}.toml"
         assert main(["commonroad", "import", str(DATA / f"{name}.xml"), "--out",
-                     str(toml)]) == 0
+                     str(toml), *_cli(name)]) == 0
         out[name] = toml
     return out
 
@@ -116,7 +127,7 @@ def test_replayed_vehicles_stay_on_their_recording(name, imported):
     xml = DATA / f"{name}.xml"
     sc = load_scenario(str(imported[name]))
     assert not sc.replay.reactive
-    frame = road_frame(xml, ImportOptions())
+    frame = road_frame(xml, ImportOptions(**OPTIONS.get(name, {})))
     rec, dt_cr = _recorded_centres(xml)
     world = World(sc)
     tr = world.traffic
@@ -145,3 +156,13 @@ def test_replayed_vehicles_stay_on_their_recording(name, imported):
             world.advance(t, 0.0)
     assert checked >= steps  # every step checked some vehicle
     assert worst <= 0.05, worst
+
+
+def test_us101_29_replays_26_vehicles_as_its_scene_file(imported):
+    """The 25-vehicle benchmark scene: 27 recorded cars, one the ego, 26 replayed on the
+    mapped road; sweeps/commonroad-scenes holds the same import (start 5 s over 4 s)."""
+    sc = load_scenario(str(imported["USA_US101-29_1_T-1"]))
+    assert len(sc.replay.vehicles) == 26 and 633 not in {v.id for v in sc.replay.vehicles}
+    shipped = load_scenario(str(Path(__file__).resolve().parents[1] / "sweeps"
+                                / "commonroad-scenes" / "USA_US101-29_1_T-1.toml"))
+    assert shipped.replay.vehicles == sc.replay.vehicles and shipped.road == sc.road

@@ -425,7 +425,8 @@ def test_a_replay_with_a_lane_changing_vehicle_gives_the_same_log(kind):
     assert ref.record.tv_length[1] == 14.6  # sizes of their own
 
 
-@pytest.mark.parametrize("scene", ["USA_US101-3_3_T-1", "USA_US101-10_2_T-1"])
+@pytest.mark.parametrize("scene", ["USA_US101-3_3_T-1", "USA_US101-10_2_T-1",
+                                   "USA_US101-29_1_T-1"])
 @pytest.mark.parametrize("kind", ["rti", None])
 def test_a_replayed_us101_scene_gives_the_same_log(scene, kind):
     """The imported NGSIM scenes: recorded vehicles of their own sizes on a profile road."""
