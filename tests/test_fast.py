@@ -435,3 +435,20 @@ def test_a_replayed_us101_scene_gives_the_same_log(scene, kind):
     ref, new = _both(sc, kind)
     _assert_same(ref, new)
     assert ref.tv_s.shape[1] >= 11
+
+
+@pytest.mark.parametrize("lane_ends", [True, False])
+def test_lanes_of_gives_lane_of_element_by_element(lane_ends):
+    """The replay's lanes at every step in one pass (road.lanes_of) are road.lane_of's, on
+    the boundaries, beyond the edges and where a lane has width 0, and on a constant road."""
+    from steerguard.road import boundaries_at, lane_of, lanes_of
+
+    rng = np.random.default_rng(14)
+    for road in (_profile(lane_ends), RoadParams(lane_width=3.4, lanes_left=1, lanes_right=1)):
+        s, ey = rng.uniform(-150.0, 450.0, 4000), rng.uniform(-20.0, 20.0, 4000)
+        if road.profile is not None:  # exactly on a boundary, and at the samples
+            b = boundaries_at(road, s[:400])
+            ey[:400] = b[rng.integers(0, b.shape[0], 400), np.arange(400)]
+            s[400:500] = rng.choice(road.profile.s, 100)
+        want = [lane_of(road, float(e), float(x)) for e, x in zip(ey, s, strict=True)]
+        assert lanes_of(road, ey, s).tolist() == want

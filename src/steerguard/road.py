@@ -19,7 +19,7 @@ import numpy as np
 
 from .params import RoadParams, VehicleParams
 
-__all__ = ["curvature_at", "boundaries_at", "lane_of", "lane_span", "lane_centre",
+__all__ = ["curvature_at", "boundaries_at", "lane_of", "lanes_of", "lane_span", "lane_centre",
            "body_lanes", "body_span", "has_lane"]
 
 
@@ -110,6 +110,38 @@ def lane_of(road: RoadParams, ey: float, s: float = 0.0) -> int:
     if ey >= b[-1]:
         return road.lanes_left + 1 + int(math.floor((ey - b[-1]) / w + 1e-9))
     return bisect.bisect_right(b, ey) - 1 - road.lanes_right
+
+
+def lanes_of(road: RoadParams, ey, s) -> np.ndarray:
+    """:func:`lane_of` of many offsets at once: the same lanes, element by element.
+
+    Parameters
+    ----------
+    road : RoadParams
+        The road.
+    ey : array_like
+        Lateral offsets from the starting lane's centre line [m], positive to the left.
+    s : array_like
+        Arc lengths [m], the shape of ``ey`` (ignored on a constant road).
+
+    Returns
+    -------
+    ndarray
+        Lanes (int), relative to the starting lane (+1 left, -1 right) [-], the shape of
+        ``ey``.
+    """
+    ey = np.asarray(ey, dtype=float)
+    if road.profile is None:
+        return np.floor(ey / road.lane_width + 0.5).astype(int)
+    shape = ey.shape
+    e = ey.ravel()
+    b = _interp_rows(road, np.broadcast_to(np.asarray(s, dtype=float), shape).ravel())
+    w, lo, hi = road.lane_width, b[0], b[-1]
+    inside = (b <= e).sum(axis=0) - 1 - road.lanes_right  # bisect_right on ordered rows
+    right = -road.lanes_right - np.ceil((lo - e) / w - 1e-9).astype(int)
+    left = road.lanes_left + 1 + np.floor((e - hi) / w + 1e-9).astype(int)
+    out = np.where(e < lo, right, np.where(e >= hi, left, inside))
+    return out.reshape(shape)
 
 
 def lane_span(road: RoadParams, lane: int, s=0.0):

@@ -52,7 +52,7 @@ from ..control.base import Controller
 from ..control.guard import MonitorCounters, MonitorParams
 from ..params import C_MONITOR_UNSUPPORTED, IDMParams, c_monitor_defines
 from ..record.log import RunLog
-from ..road import curvature_at
+from ..road import curvature_at, lanes_of
 from ..scenario.schema import Scenario
 from ..state import NX, STATE_FIELDS, X
 from ..toolchain import find_compiler
@@ -455,6 +455,7 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
     replay = isinstance(tr, ReplayTraffic)
     if replay:  # a function of time alone: every row at once; the C steps no TV
         tvs[:], tvey[:], tvv[:] = tr.trajectory(K, dt)
+        tv_lanes = lanes_of(sc.road, tvey, tvs)  # ReplayTraffic.lane at every step
         none = np.zeros(0)
         tv_ptrs = (_ptr(none),) * 3
     else:
@@ -487,8 +488,7 @@ def simulate_compiled(scenario: Scenario, ctrl: Controller, world, trace, K: int
                 kap = curvature_at(road, float(x_tr[max(k - 1, 0), X.S])) if profiled \
                     else world.kappa
                 if replay:
-                    tr.seek(k, dt)
-                    lanes = tr.lane
+                    lanes = tv_lanes[k]
                 sensors.record(t, xk, kap, tau_d_meas, tvs[k], tvv[k], lanes, tvey[k],
                                tv_len, tv_wid)
                 cmd = ctrl.step(sensors.observe(t, tau_last))
