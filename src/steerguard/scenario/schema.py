@@ -613,9 +613,11 @@ def scenario_to_dict(sc: Scenario) -> dict:
     if sc.robot is not None:  # written only when set, so older files round-trip unchanged
         out["robot"] = _table(sc.robot)
     if sc.replay is not None:  # likewise
+        # Fields read directly (numbers and tuples of numbers): dataclasses.asdict would
+        # deep-copy every sample, 30 ms for a 26-vehicle scene's record.
         out["replay"] = {"reactive": sc.replay.reactive, "vehicles": [
-            {k: (list(x) if isinstance(x, tuple) else x)
-             for k, x in dataclasses.asdict(v).items() if x != ()}
+            {f.name: (list(x) if isinstance(x, tuple) else x)
+             for f in dataclasses.fields(v) if (x := getattr(v, f.name)) != ()}
             for v in sc.replay.vehicles]}
     return out
 
