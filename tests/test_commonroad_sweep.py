@@ -97,4 +97,6 @@ def test_the_shipped_scenes_are_what_the_importer_makes(path):
 
     xml = Path(__file__).parent / "data" / "commonroad" / f"{path.stem}.xml"
     drv = replace(DEFAULT_DRIVER, start=5.0, duration=4.0)  # as the sweep file says
-    assert scenario_dict_from_commonroad(xml, ImportOptions(driver=drv)) == read_toml(path)
+    ego = {"USA_US101-29_1_T-1": 633}.get(path.stem)  # as that file's header says
+    assert scenario_dict_from_commonroad(xml, ImportOptions(driver=drv, ego_obstacle=ego)) \
+        == read_toml(path)
