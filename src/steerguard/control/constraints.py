@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 
@@ -124,13 +125,12 @@ def predict_targets(
     with_ev = ev_s is not None and ev_v is not None and ev_lane is not None
     if all(math.isfinite(t.s) and math.isfinite(t.v) for t in targets) and (
             not with_ev or (math.isfinite(ev_s) and math.isfinite(ev_v))):
-        # The same arithmetic on Python floats (the same bits), ten times faster.
         own = any(t.length is not None for t in targets)
-        return idm_predict([t.s for t in targets], [max(t.v, 0.0) for t in targets],
-                           [t.lane for t in targets], N, Ts, idm, length,
-                           (ev_s, ev_v, ev_lane) if with_ev else None,
-                           [length if t.length is None else t.length for t in targets]
-                           if own else None)
+        return _predict_finite([t.s for t in targets], [max(t.v, 0.0) for t in targets],
+                               [t.lane for t in targets], N, Ts, idm, length,
+                               (ev_s, ev_v, ev_lane) if with_ev else None,
+                               [length if t.length is None else t.length for t in targets]
+                               if own else None)
     s[:, 0] = [t.s for t in targets]
     v[:, 0] = [max(t.v, 0.0) for t in targets]
     v_des = np.maximum(v[:, 0], 0.1)
@@ -160,6 +160,65 @@ def predict_targets(
         s[:, i + 1] = s[:, i] + Ts * v[:, i]
         v[:, i + 1] = np.where(standing, 0.0, np.maximum(v[:, i] + Ts * a, 0.0))
     return s, v
+
+
+def _predict_finite(s0: list, v0: list, lanes: list, N: int, Ts: float, idm: IDMParams,
+                    length: float, ev: tuple | None, lengths: list | None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`predict_targets` on finite data: the same bits as its NumPy loop, cheaper.
+
+    A TV alone in its lane (no other TV there, and not the EV's lane when the EV leads)
+    that stands (v = 0) or moves at 0.1 m/s or more keeps its speed exactly: its desired
+    speed is its speed, so (8a) gives ``1 - 1**delta = 0``, and its arc length is the
+    running sum of ``Ts v``, added in the Euler loop's order. The other TVs take the
+    scalar IDM code of :func:`steerguard.models.idm.predict` (it is fed only them: a lone
+    TV leads no one and follows no one).
+
+    Parameters
+    ----------
+    s0, v0, lanes : list
+        Arc lengths [m], speeds [m/s] (at least 0) and lanes [-] of the TVs.
+    N : int
+        Steps [-].
+    Ts : float
+        Step [s].
+    idm : IDMParams
+        IDM of the prediction (8a).
+    length : float
+        Car length [m] of the EV (and of every TV without ``lengths``).
+    ev : (float, float, int) or None
+        EV arc length [m], constant speed [m/s] and lane, when it leads (else None).
+    lengths : list or None
+        Each TV's own length [m]; None: ``length`` for all.
+
+    Returns
+    -------
+    tuple of ndarray
+        s [m] and v [m/s] of shape (n_tv, N+1).
+    """
+    n = len(s0)
+    ev_lane = None if ev is None else ev[2]
+    rows_s: list = [None] * n
+    rows_v: list = [None] * n
+    group = []
+    count: dict[int, int] = {}
+    for lane in lanes:
+        count[lane] = count.get(lane, 0) + 1
+    for j in range(n):
+        lane, vj = lanes[j], v0[j]
+        if 0.0 < vj < 0.1 or lane == ev_lane or count[lane] > 1:
+            group.append(j)
+            continue
+        step = Ts * vj  # (8a) is 0: v_i = v_0, s_i+1 = s_i + Ts v_0
+        rows_s[j] = list(accumulate([s0[j]] + [step] * N))
+        rows_v[j] = [vj] * (N + 1)
+    if group:
+        gs, gv = idm_predict([s0[j] for j in group], [v0[j] for j in group],
+                             [lanes[j] for j in group], N, Ts, idm, length, ev,
+                             None if lengths is None else [lengths[j] for j in group])
+        for k, j in enumerate(group):
+            rows_s[j], rows_v[j] = gs[k], gv[k]
+    return np.array(rows_s, dtype=float), np.array(rows_v, dtype=float)
 
 
 def _occupied(road: RoadParams, lane: int, s_tv: np.ndarray, ey_tv: np.ndarray,
@@ -228,12 +287,15 @@ def lateral_bounds(
     """
     w, wc, mg = road.lane_width, vehicle.width, safety.margin
     home = lane_of(road, ey0, s0)
-    s_ev = s0 + Ts * vx0 * np.arange(N + 1)  # constant speed (docs/equations.md section 9)
+    s_ev = s0 + Ts * vx0 * _arange(N + 1)  # constant speed (docs/equations.md section 9)
     # The paper's variant predicts the TVs with the EV (at constant speed) as a leader.
     ev = dict(ev_s=s0, ev_v=vx0, ev_lane=home) if safety.tv_yields_to_ev else {}
     s_tv, v_tv = predict_targets(
         targets, N, Ts, idm, vehicle.length, **ev,
     )
+    if road.profile is None:
+        return _constant_road_bounds(home, s_ev, s_tv, v_tv, vx0, targets, road, vehicle,
+                                     safety)
     n = len(targets)
     # Each TV's body: its own size (default the EV's), its lateral position held over the
     # horizon (the lane centre at its predicted s where it has none).
@@ -273,6 +335,78 @@ def lateral_bounds(
     ey_max = np.where(usable(home + 1), ll, left) - 0.5 * wc - mg
     ey_min = np.where(usable(home - 1), rr, r) + 0.5 * wc + mg
     return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, kappa)
+
+
+_ARANGE: dict[int, np.ndarray] = {}
+
+
+def _arange(n: int) -> np.ndarray:
+    """``np.arange(n)`` as floats, made once per ``n`` (read only)."""
+    a = _ARANGE.get(n)
+    if a is None:
+        a = _ARANGE[n] = np.arange(n, dtype=float)
+        a.flags.writeable = False
+    return a
+
+
+def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: np.ndarray,
+                          vx0: float, targets: tuple[TargetObservation, ...],
+                          road: RoadParams, vehicle: VehicleParams, safety: SafetyParams
+                          ) -> Bounds:
+    """:func:`lateral_bounds` on a constant road, the same bits, cheaper: every lane's edges
+    and every TV's lateral position are constant, so whether a TV's body overlaps a lane
+    (:func:`_occupied`) is one test per TV, and boxes (9) are built only for the TVs in
+    the two neighbouring lanes.
+
+    Parameters
+    ----------
+    home : int
+        The EV's lane at the solve [-].
+    s_ev : ndarray
+        Predicted EV arc lengths [m], shape (N+1,).
+    s_tv, v_tv : ndarray
+        Predicted TV arc lengths [m] and speeds [m/s], shape (n_tv, N+1).
+    vx0 : float
+        EV speed [m/s], held constant.
+    targets : tuple of TargetObservation
+        The TVs at the solve.
+    road, vehicle, safety : RoadParams, VehicleParams, SafetyParams
+        As :func:`lateral_bounds`.
+
+    Returns
+    -------
+    Bounds
+        As :func:`lateral_bounds`.
+    """
+    w, wc, mg, L = road.lane_width, vehicle.width, safety.margin, vehicle.length
+    n1 = s_ev.size
+
+    def usable(lane: int) -> np.ndarray:
+        if not has_lane(road, lane):
+            return np.zeros(n1, dtype=bool)
+        c = lane * w
+        lo, hi = c - 0.5 * w, c + 0.5 * w  # lane_span on a constant road
+        rows, extra = [], []
+        for k, t in enumerate(targets):
+            ey = t.lane * w if t.ey is None else t.ey  # lane_centre, held
+            half = 0.5 * (wc if t.width is None else t.width)
+            if ey - half + 1e-12 < hi and ey + half - 1e-12 > lo and hi > lo:  # _occupied
+                rows.append(k)
+                extra.append(0.0 if t.length is None else 0.5 * (t.length - L))
+        if not rows:
+            return np.ones(n1, dtype=bool)
+        st = s_tv[rows]
+        d_rear, d_front = box_extent(v_tv[rows], vx0, safety,
+                                     np.array(extra)[:, None] if any(extra) else 0.0)
+        covered = (s_ev >= st - d_rear) & (s_ev <= st + d_front)  # s_e,i in S_t,i (9)
+        return ~covered.any(axis=0)
+
+    centre = home * w
+    narrow = 0.5 * (w - wc) - mg  # (10a), (10b) first case, less the margin
+    wide = 1.5 * w - 0.5 * wc - mg  # (10b) second case, less the margin
+    ey_max = centre + np.where(usable(home + 1), wide, narrow)
+    ey_min = centre - np.where(usable(home - 1), wide, narrow)
+    return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, np.full(n1, road.curvature))
 
 
 def finish_clear(
