@@ -150,7 +150,9 @@ class CondensedRTI:
         self._build()
 
     def _build(self) -> None:
-        """Build the QP and the step function, and make the warm-up call."""
+        """Build what every QP memory shares, once: the Hessian, and the pieces of the step
+        around the QP as CasADi Functions (the shift and the linear cost term, the QP's data
+        at a linearisation point, the rollout and cost of the result)."""
         s, N = self._spec, self.N
         m, nw = s["moves_per_solve"], N + 1
         lin = s["linearisation"]
@@ -161,7 +163,7 @@ class CondensedRTI:
         H = np.zeros((nw, nw))
         H[:N, :N] = 2.0 * (s["Q"] * np.eye(N) + s["R"] * D.T @ D)
         H[N, N] = 1e-6
-        H = ca.DM(H)
+        self._H = H = ca.DM(H)
 
         # Constraint matrix: rate rows (exact, linear) and the two soft-bound blocks.
         Jsym = ca.MX.sym("J", lin.sparsity_out(1))
@@ -172,10 +174,7 @@ class CondensedRTI:
             ca.horzcat(-Jsym, one),  # (13e) upper, linearised
         )
         A_fn = ca.Function("A", [Jsym], [A_expr])
-        with quiet_stdout():
-            qp = ca.conic(f"{self.name}_qp", self.qp_plugin,
-                          {"h": H.sparsity(), "a": A_expr.sparsity()},
-                          QP_PLUGINS[self.qp_plugin])
+        self._qp_sparsity = {"h": H.sparsity(), "a": A_expr.sparsity()}
 
         w_prev = ca.MX.sym("w_prev", nw)
         p = ca.MX.sym("p", s["n_p"])
@@ -185,33 +184,24 @@ class CondensedRTI:
 
         # Shift the previous plan by the moves applied since (docs/equations.md section 9).
         U = ca.vertcat(w_prev[m:N], ca.repmat(w_prev[N - 1], m, 1))
-        w = ca.vertcat(U, 0.0)
         e0 = ca.DM.zeros(N)
         e0[0] = 1.0
         gvec = ca.vertcat(-2.0 * s["R"] * u_prev * e0, s["M"])  # linear part of (13a)
+        self._start = ca.Function(f"{self.name}_start", [w_prev, p],
+                                  [ca.vertcat(U, 0.0), gvec])
         lba_rate = s["du_min"] + u_prev * e0  # (13d), u_0 - u_{-1} >= du_min
         uba_rate = s["du_max"] + u_prev * e0
         inf = ca.DM.inf(N)
-        step = ca.MX(0.0)
-        for _ in range(self.sqp_steps):
-            ey_bar, J = lin(w[:N], *args)
-            c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
-            sol = qp(
-                h=H, g=gvec, a=A_fn(J),
-                lba=ca.vertcat(lba_rate, lb - c, c - ub),  # (13e) linearised
-                uba=ca.vertcat(uba_rate, inf, inf),
-                lbx=s["lbw"], ubx=s["ubw"], x0=w,
-            )
-            step = ca.norm_inf(sol["x"][:N] - w[:N])
-            w = sol["x"]
-        Xs = s["rollout"](w, p)
+        w = ca.MX.sym("w", nw)
+        ey_bar, J = lin(w[:N], *args)
+        c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
+        self._qp_data = ca.Function(
+            f"{self.name}_qp_data", [w, p],
+            [A_fn(J), ca.vertcat(lba_rate, lb - c, c - ub),  # (13e) linearised
+             ca.vertcat(uba_rate, inf, inf)])
         # One output vector [w, cost, vec(X)]: each output costs microseconds of conversion.
-        out = [w, s["cost"](w, p), ca.vec(Xs)]
-        if self.step_tol is not None:
-            out.append(step)  # the last step's largest torque change [Nm]
-        self._fn = ca.Function(
-            f"{self.name}_step", [w_prev, p], [ca.vertcat(*out)], ["w_prev", "p"], ["out"],
-        )
+        self._finish = ca.Function(f"{self.name}_finish", [w, p], [ca.vertcat(
+            w, s["cost"](w, p), ca.vec(s["rollout"](w, p)))])
         self._nw = nw
         # Called through a FunctionBuffer on NumPy memory: converting two NumPy arrays to DM
         # per call costs more than the QP itself (measured: 52 us per call as fn(w, p), 15 us
@@ -220,11 +210,38 @@ class CondensedRTI:
         self._in_p = np.zeros(self._warmup_p.size)
         self._n_out = nw + 1 + (self.N + 1) * self.n_state
         self._out = np.zeros(self._n_out + (self.step_tol is not None))
+        self._connect()
+
+    def _connect(self) -> None:
+        """A new QP (a fresh qpOASES memory: the QP's memory is its own, whichever function
+        calls it) and the step function around it, then the warm-up call. Only this is
+        redone by :meth:`reset`: the pieces of :meth:`_build` have no memory between calls."""
+        s, N = self._spec, self.N
+        with quiet_stdout():
+            qp = ca.conic(f"{self.name}_qp", self.qp_plugin, self._qp_sparsity,
+                          QP_PLUGINS[self.qp_plugin])
+        w_prev = ca.MX.sym("w_prev", self._nw)
+        p = ca.MX.sym("p", s["n_p"])
+        w, gvec = self._start(w_prev, p)
+        step = ca.MX(0.0)
+        for _ in range(self.sqp_steps):
+            A, lba, uba = self._qp_data(w, p)
+            sol = qp(h=self._H, g=gvec, a=A, lba=lba, uba=uba, lbx=s["lbw"], ubx=s["ubw"],
+                     x0=w)
+            step = ca.norm_inf(sol["x"][:N] - w[:N])
+            w = sol["x"]
+        out = [self._finish(w, p)]
+        if self.step_tol is not None:
+            out.append(step)  # the last step's largest torque change [Nm]
+        self._fn = ca.Function(
+            f"{self.name}_step", [w_prev, p], [ca.vertcat(*out)], ["w_prev", "p"], ["out"],
+        )
         self._buf, self._eval = self._fn.buffer()
         self._buf.set_arg(0, memoryview(self._in_w))
         self._buf.set_arg(1, memoryview(self._in_p))
         self._buf.set_res(0, memoryview(self._out))
         # Warm-up call: allocates the QP memory (and its banner) now, not in the first solve.
+        self._in_w[:] = 0.0
         self._in_p[:] = self._warmup_p
         with quiet_stdout():
             self._eval()
@@ -238,10 +255,11 @@ class CondensedRTI:
         return self._fn
 
     def reset(self) -> None:
-        """Forget the QP's hot-start memory (rebuild, if it has solved since it was built),
-        so that the next run is bit-identical to one with a new solver."""
+        """Forget the QP's hot-start memory (a new QP and the thin step function around it,
+        if it has solved since), so that the next run is bit-identical to one with a new
+        solver."""
         if self._used:
-            self._build()
+            self._connect()
 
     def solve(self, p: np.ndarray, w_prev: np.ndarray) -> SolveResult:
         """One RTI step from the previous (unshifted) plan ``w_prev``.
