@@ -106,7 +106,7 @@ def test_constant_road_bounds_follow_9_and_10_step_by_step(seed):
         road = RoadParams(lanes_left=rng.randint(0, 2), lanes_right=rng.randint(0, 2),
                           lane_width=rng.choice([3.4, 3.75]))
         sp = SafetyParams()
-        tg = _scene(rng, rng.choice([0, 1, 2, 4]))
+        tg = _scene(rng, rng.choice([0, 1, 2, 4, 9]))  # 9: more than _FLOAT_ROWS in a lane
         ey0, s0, vx0 = rng.uniform(-2.0, 4.0), rng.uniform(-10, 10), rng.uniform(5, 25)
         b = C.lateral_bounds(ey0, s0, vx0, tg, N, TS, road, VP, sp, IDMParams())
         lo, hi, home = _reference_bounds(ey0, s0, vx0, tg, road, sp)

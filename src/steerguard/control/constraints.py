@@ -349,6 +349,11 @@ def _arange(n: int) -> np.ndarray:
     return a
 
 
+_FLOAT_ROWS = 3
+"""Up to this many TVs in a lane, :func:`_constant_road_bounds` tests its boxes on Python
+floats (NumPy's calls cost more for them)."""
+
+
 def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: np.ndarray,
                           vx0: float, targets: tuple[TargetObservation, ...],
                           road: RoadParams, vehicle: VehicleParams, safety: SafetyParams
@@ -379,6 +384,7 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
         As :func:`lateral_bounds`.
     """
     w, wc, mg, L = road.lane_width, vehicle.width, safety.margin, vehicle.length
+    d0, t_gap = safety.d0, safety.t_gap
     n1 = s_ev.size
 
     def usable(lane: int) -> np.ndarray:
@@ -395,6 +401,19 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
                 extra.append(0.0 if t.length is None else 0.5 * (t.length - L))
         if not rows:
             return np.ones(n1, dtype=bool)
+        if len(rows) <= _FLOAT_ROWS:  # Python floats: the same operations, fewer calls
+            ev = s_ev.tolist()
+            free = [True] * n1
+            for k, ex in zip(rows, extra, strict=True):
+                for i, (s, v) in enumerate(zip(s_tv[k].tolist(), v_tv[k].tolist(),
+                                               strict=True)):
+                    dv = v - vx0
+                    # max(0, dv) and min(0, dv) as NumPy's: NaN stays NaN (never covered)
+                    d_front = d0 + t_gap * (0.0 if dv <= 0.0 else dv) + ex  # (9a)
+                    d_rear = d0 - t_gap * (0.0 if dv >= 0.0 else dv) + ex  # (9b)
+                    if s - d_rear <= ev[i] <= s + d_front:
+                        free[i] = False
+            return np.array(free)
         st = s_tv[rows]
         d_rear, d_front = box_extent(v_tv[rows], vx0, safety,
                                      np.array(extra)[:, None] if any(extra) else 0.0)
