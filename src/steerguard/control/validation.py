@@ -144,6 +144,11 @@ def _range_code(x: float, lo: float, hi: float) -> str | None:
     return None
 
 
+def _positive_or_none(x) -> bool:
+    """Whether an optional size is None or a finite float > 0 (as :meth:`_tv_fault`)."""
+    return x is None or (type(x) is float and 0.0 < x < math.inf)
+
+
 def _tv_body(tv) -> dict:
     """A TV's optional lateral offset [m], length [m] and width [m], as floats or None."""
     out = {}
@@ -165,6 +170,9 @@ class MeasurementValidator:
     def __init__(self, params: ValidationParams = ValidationParams()) -> None:
         self.params = params
         self._lo, self._hi = state_bounds(params)
+        # The state's ranges as Python floats, per field (the check runs on floats).
+        self._ranges = [(f, float(self._lo[f.index]), float(self._hi[f.index]))
+                        for f in STATE_FIELDS]
         self.reset()
 
     def reset(self) -> None:
@@ -252,7 +260,7 @@ class MeasurementValidator:
         s_ev = None if state is None else float(state[X.S])
         targets = self._targets(getattr(obs, "targets", ()), t, s_ev, diags)
 
-        action = max((d.action for d in diags), key=_SEVERITY.__getitem__, default="ok")
+        action = max((d.action for d in diags), key=_SEVERITY.__getitem__) if diags else "ok"
         if state is None or fade:
             return ValidationResult(None, "fade-out", tuple(diags))
         clean = Observation(t, state.copy(), kappa, tau_d, targets, bool(active), tau_applied)
@@ -281,11 +289,14 @@ class MeasurementValidator:
             state = np.full(NX, math.nan)
             ok = False
         else:
-            for f in STATE_FIELDS:
-                code = _range_code(state[f.index], self._lo[f.index], self._hi[f.index])
-                if code is not None:
-                    diags.append(Diagnostic(code, f"state.{f.name}", state[f.index], "hold"))
-                    ok = False
+            vals = state.tolist()
+            for f, lo, hi in self._ranges:
+                x = vals[f.index]
+                if lo <= x <= hi and math.isfinite(x):  # in range: the common case
+                    continue
+                code = _range_code(x, lo, hi)
+                diags.append(Diagnostic(code, f"state.{f.name}", state[f.index], "hold"))
+                ok = False
         kappa = _float(getattr(obs, "kappa", math.nan))
         code = _range_code(kappa, -p.kappa_max, p.kappa_max)
         if code is not None:
@@ -304,6 +315,11 @@ class MeasurementValidator:
             items = []
         kept: dict[int, TargetObservation] = {}
         for k, tv in enumerate(items):
+            if type(tv) is TargetObservation and self._tv_good(tv, s_ev) and tv.id not in kept:
+                # Plain ints and floats already: the clean copy would equal it (frozen).
+                kept[tv.id] = tv
+                self._tracks[tv.id] = (t, tv)
+                continue
             tid = getattr(tv, "id", None)
             name = f"targets[{tid if _is_int(tid) else k}]"
             code, fld, val = self._tv_fault(tv, s_ev)
@@ -328,6 +344,29 @@ class MeasurementValidator:
                 del self._tracks[tid]
                 diags.append(Diagnostic("tv-lost", f"targets[{tid}]", age, "ignore-tv"))
         return tuple(kept[i] for i in sorted(kept))
+
+    def _tv_good(self, tv: TargetObservation, s_ev: float | None) -> bool:
+        """True only if :meth:`_tv_fault` would find nothing: the common case of plain ints
+        and floats, checked on floats; anything else (NumPy scalars, a fault) gives False
+        and takes the full check.
+
+        Parameters
+        ----------
+        tv : TargetObservation
+            One TV measurement.
+        s_ev : float or None
+            The EV's arc length [m] (None: no valid EV state, no range check).
+        """
+        p = self.params
+        tid, lane, s, v, age, ey = tv.id, tv.lane, tv.s, tv.v, tv.age, tv.ey
+        return (type(tid) is int and type(lane) is int and -p.tv_lane_max <= lane
+                <= p.tv_lane_max and type(s) is float and type(v) is float
+                and type(age) is float and -math.inf < s < math.inf
+                and 0.0 <= v <= p.tv_v_max < math.inf and 0.0 <= age <= p.tv_max_age
+                and age < math.inf and (ey is None or (type(ey) is float
+                                                       and -math.inf < ey < math.inf))
+                and _positive_or_none(tv.length) and _positive_or_none(tv.width)
+                and (s_ev is None or abs(s - s_ev) <= p.tv_range))
 
     def _tv_fault(self, tv, s_ev: float | None) -> tuple[str | None, str, object]:
         """The first fault of one TV measurement as (code, field, value), or (None, ...)."""
