@@ -22,19 +22,27 @@ _INTS = st.one_of(st.integers(-4, 4), st.just(True), st.integers(0, 3).map(np.in
 _OPTIONAL = st.one_of(st.none(), _FLOATS)
 
 
-@settings(max_examples=400, deadline=None)
-@given(tid=_INTS, lane=_INTS, s=_FLOATS, v=_FLOATS, age=_FLOATS, ey=_OPTIONAL,
-       length=_OPTIONAL, width=_OPTIONAL, s_ev=st.one_of(st.none(), st.floats(-50, 50)))
-def test_the_shortcut_passes_only_what_the_full_check_passes(tid, lane, s, v, age, ey,
-                                                             length, width, s_ev):
+_FIELDS = {"id": _INTS, "lane": _INTS, "s": _FLOATS, "v": _FLOATS, "age": _FLOATS,
+           "ey": _OPTIONAL, "length": _OPTIONAL, "width": _OPTIONAL}
+
+
+@settings(max_examples=600, deadline=None)
+@given(changes=st.dictionaries(st.sampled_from(sorted(_FIELDS)), st.none(), min_size=1,
+                               max_size=2).flatmap(
+           lambda d: st.fixed_dictionaries({k: _FIELDS[k] for k in d})),
+       s_ev=st.one_of(st.none(), st.floats(-300, 300)))
+def test_the_shortcut_passes_only_what_the_full_check_passes(changes, s_ev):
+    # A good measurement with one or two fields replaced by anything.
+    fields = dict(id=1, s=5.0, v=12.0, lane=1, age=0.0, ey=None, length=None, width=None)
+    fields.update(changes)
     val = MeasurementValidator(P)
-    tv = TargetObservation(tid, s, v, lane, age, ey=ey, length=length, width=width)
+    tv = TargetObservation(**fields)
     code, _, _ = val._tv_fault(tv, s_ev)
     if val._tv_good(tv, s_ev):
         assert code is None
-    elif (type(tid) is int and type(lane) is int and all(
-            type(x) is float for x in (s, v, age))
-            and all(x is None or type(x) is float for x in (ey, length, width))):
+    elif (type(tv.id) is int and type(tv.lane) is int
+          and all(type(x) is float for x in (tv.s, tv.v, tv.age))
+          and all(x is None or type(x) is float for x in (tv.ey, tv.length, tv.width))):
         assert code is not None  # plain types: the shortcut misses no good measurement
 
 
