@@ -71,6 +71,15 @@ def quiet_stdout():
         os.close(saved)
 
 
+def _expanded(fn: ca.Function) -> ca.Function:
+    """``fn`` as one SX algorithm when it holds nothing but SX-expandable operations (no
+    embedded solver), else ``fn``: an MX function steps through its nodes one by one."""
+    try:
+        return fn.expand()
+    except RuntimeError:
+        return fn
+
+
 class CondensedRTI:
     """Gauss-Newton RTI on a condensed problem (module docstring), one CasADi call per
     solve.
@@ -195,13 +204,13 @@ class CondensedRTI:
         w = ca.MX.sym("w", nw)
         ey_bar, J = lin(w[:N], *args)
         c = ey_bar - ca.mtimes(J, w[:N])  # ey(U) ~ c + J U
-        self._qp_data = ca.Function(
+        self._qp_data = _expanded(ca.Function(
             f"{self.name}_qp_data", [w, p],
             [A_fn(J), ca.vertcat(lba_rate, lb - c, c - ub),  # (13e) linearised
-             ca.vertcat(uba_rate, inf, inf)])
+             ca.vertcat(uba_rate, inf, inf)]))
         # One output vector [w, cost, vec(X)]: each output costs microseconds of conversion.
-        self._finish = ca.Function(f"{self.name}_finish", [w, p], [ca.vertcat(
-            w, s["cost"](w, p), ca.vec(s["rollout"](w, p)))])
+        self._finish = _expanded(ca.Function(f"{self.name}_finish", [w, p], [ca.vertcat(
+            w, s["cost"](w, p), ca.vec(s["rollout"](w, p)))]))
         self._nw = nw
         # Called through a FunctionBuffer on NumPy memory: converting two NumPy arrays to DM
         # per call costs more than the QP itself (measured: 52 us per call as fn(w, p), 15 us
