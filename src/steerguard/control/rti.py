@@ -46,6 +46,16 @@ DAQP (dual active set, dense) and qrqp (CasADi's own active set) generate self-c
 C (qrqp without any library), see :mod:`steerguard.control.codegen`."""
 
 
+_LIBC: list = []
+
+
+def _libc() -> ctypes.CDLL:
+    """The C library, loaded once (each ``CDLL`` builds classes: 20 us)."""
+    if not _LIBC:
+        _LIBC.append(ctypes.CDLL(None))
+    return _LIBC[0]
+
+
 @contextlib.contextmanager
 def quiet_stdout():
     """Silence C-level stdout: qpOASES prints its copyright banner whenever a problem
@@ -56,7 +66,7 @@ def quiet_stdout():
     except (AttributeError, OSError, ValueError):
         yield
         return
-    libc = ctypes.CDLL(None)
+    libc = _libc()
     sys.stdout.flush()
     saved = os.dup(fd)
     try:
@@ -172,7 +182,7 @@ class CondensedRTI:
         H = np.zeros((nw, nw))
         H[:N, :N] = 2.0 * (s["Q"] * np.eye(N) + s["R"] * D.T @ D)
         H[N, N] = 1e-6
-        self._H = H = ca.DM(H)
+        H = ca.DM(H)
 
         # Constraint matrix: rate rows (exact, linear) and the two soft-bound blocks.
         Jsym = ca.MX.sym("J", lin.sparsity_out(1))
@@ -212,6 +222,9 @@ class CondensedRTI:
         self._finish = _expanded(ca.Function(f"{self.name}_finish", [w, p], [ca.vertcat(
             w, s["cost"](w, p), ca.vec(s["rollout"](w, p)))]))
         self._nw = nw
+        # The QP's constant data as MX, converted once (each call of _connect uses them).
+        self._qp_const = dict(h=ca.MX(H), lbx=ca.MX(ca.DM(s["lbw"])),
+                              ubx=ca.MX(ca.DM(s["ubw"])))
         # Called through a FunctionBuffer on NumPy memory: converting two NumPy arrays to DM
         # per call costs more than the QP itself (measured: 52 us per call as fn(w, p), 15 us
         # through the buffer). The buffer owns the function's memory (the QP's hot start).
@@ -235,8 +248,7 @@ class CondensedRTI:
         step = ca.MX(0.0)
         for _ in range(self.sqp_steps):
             A, lba, uba = self._qp_data(w, p)
-            sol = qp(h=self._H, g=gvec, a=A, lba=lba, uba=uba, lbx=s["lbw"], ubx=s["ubw"],
-                     x0=w)
+            sol = qp(g=gvec, a=A, lba=lba, uba=uba, x0=w, **self._qp_const)
             step = ca.norm_inf(sol["x"][:N] - w[:N])
             w = sol["x"]
         out = [self._finish(w, p)]
