@@ -229,7 +229,7 @@ def attempt_solve(solve: Callable[[np.ndarray, np.ndarray], SolveResult], p: np.
     failure = ""
     if not res.ok:
         failure = res.message or "solver failed"
-    elif not np.all(np.isfinite(res.w)):
+    elif not np.isfinite(res.w).all():
         failure = "non-finite solver output"
     elif fail_hook is not None and fail_hook():
         failure = "fault injected by fail_hook"

@@ -182,7 +182,7 @@ class GuardedController(Controller):
         self._t_next = t0 + n * ts
         self._last = float(moves[-1])
 
-        base = {f.name: getattr(inner_info, f.name) for f in fields(StepInfo)} if stepped \
+        base = {name: getattr(inner_info, name) for name in _STEP_INFO_FIELDS} if stepped \
             else {"status": "fallback-ramp"}
         reasons = ",".join(sorted({m.reason for m in outs} - {"ok"}))
         notes = [x for x in (base.get("message", ""), message,
@@ -192,6 +192,10 @@ class GuardedController(Controller):
         info = GuardedStepInfo(**base, inner=inner_info, validation=res, monitor=outs,
                                requested=requested)
         return Command(moves, ts, info)
+
+
+_STEP_INFO_FIELDS = tuple(f.name for f in fields(StepInfo))
+"""The field names of StepInfo, looked up once (``fields()`` costs microseconds a step)."""
 
 
 def _float(x) -> float:

@@ -364,7 +364,7 @@ class TorqueMPC(Controller):
         # moves, not planned: the OCP's u_{-1} is its own last move, without the probe. The
         # final guard then holds the sum to the limits (13c), (13d).
         probe = self.adaptation.probe_moves(float(obs.t), m, mp.Ts)
-        if np.any(np.abs(self._plan.w[:N]) > PROBE_PAUSE_NM):
+        if np.abs(self._plan.w[:N]).max() > PROBE_PAUSE_NM:  # (NaN: False, as np.any)
             probe = np.zeros(m)  # an intervention is planned or under way: do not probe
         # kappa_i: measured (constant road) or from the map at the predicted s_i (profile).
         kap = obs.kappa if self.road.profile is None else b.kappa[:N]
@@ -375,7 +375,7 @@ class TorqueMPC(Controller):
                                                self.fail_hook)
         if not failure:
             w = res.w
-            if np.any(np.abs(w[:N]) > PROBE_PAUSE_NM):
+            if np.abs(w[:N]).max() > PROBE_PAUSE_NM:
                 probe = np.zeros(m)
             plan_x = res.plan_x
             if plan_x is None:

@@ -107,12 +107,12 @@ class CondensedOCP:
         out = np.empty(NX + 4 + 4 * N)
         out[:NX] = zeta0
         out[NX] = u_prev
-        out[NX + 1:NX + 1 + N] = np.broadcast_to(kappa, (N,))
+        out[NX + 1:NX + 1 + N] = kappa  # a scalar or N values (broadcast as broadcast_to)
         out[NX + 1 + N:NX + 1 + 2 * N] = ey_min
         out[NX + 1 + 2 * N:NX + 1 + 3 * N] = ey_max
         j = NX + 1 + 3 * N
         out[j:j + 3] = (sp.J_eq, sp.b_eq, sp.k_eq)
-        out[j + 3:] = 0.0 if w is None else np.broadcast_to(w, (N,))
+        out[j + 3:] = 0.0 if w is None else w
         return out
 
 
