@@ -107,6 +107,13 @@ class IntentEstimator:
         if not (J > 0 and b >= 0 and k >= 0):
             raise ValueError(f"steering parameters J_eq={J}, b_eq={b}, k_eq={k}: expected "
                              "J_eq > 0, b_eq >= 0, k_eq >= 0")
+        if (J, b, k) == getattr(self, "_Jbk", None):
+            # The same model: keep its discretisations. Each new one costs a matrix
+            # exponential, and SciPy's wakes OpenBLAS's threads, which then spin on both
+            # cores of a small machine for a while (measured: a paper run of rti-robust
+            # took 2.1 times as long when every reset redid it).
+            return
+        self._Jbk = (J, b, k)
         self._J, self._b, self._k = J, b, k
         self._b_dr = self.params.b_dr_fraction * b
         # Continuous model x = [th, th', th_d, th_d'], u = tau_c (7').
