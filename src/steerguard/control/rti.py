@@ -122,9 +122,12 @@ class CondensedRTI:
     Notes
     -----
     qpOASES hot-starts each QP from its memory of the last one, so a run depends on the
-    solves before it (by ~1e-33 Nm, but not bitwise the same). :meth:`reset` therefore
-    builds the function anew when it has solved since it was built: a run after
-    ``reset()`` is then bit-identical to one with a freshly built solver.
+    solves before it (by ~1e-33 Nm, but not bitwise the same). That memory belongs to the
+    QP function itself, whichever function calls it (a new buffer of the step function
+    keeps it). :meth:`reset` therefore, when it has solved since, builds a new QP and the
+    thin step function around it (the shift, the QP's data and the rollout are built once,
+    as functions without memory): a run after ``reset()`` is then bit-identical to one
+    with a freshly built solver.
     """
 
     def __init__(
