@@ -212,6 +212,8 @@ def _predict_finite(s0: list, v0: list, lanes: list, N: int, Ts: float, idm: IDM
         step = Ts * vj  # (8a) is 0: v_i = v_0, s_i+1 = s_i + Ts v_0
         rows_s[j] = list(accumulate([s0[j]] + [step] * N))
         rows_v[j] = [vj] * (N + 1)
+    if len(group) == n:  # no lone TV: the scalar code on the lists as they are
+        return idm_predict(s0, v0, lanes, N, Ts, idm, length, ev, lengths)
     if group:
         gs, gv = idm_predict([s0[j] for j in group], [v0[j] for j in group],
                              [lanes[j] for j in group], N, Ts, idm, length, ev,
