@@ -389,9 +389,10 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
     d0, t_gap = safety.d0, safety.t_gap
     n1 = s_ev.size
 
-    def usable(lane: int) -> np.ndarray:
+    def usable(lane: int) -> bool | list | np.ndarray:
+        """Whether the EV may use ``lane`` at each step: one bool for all, or per step."""
         if not has_lane(road, lane):
-            return np.zeros(n1, dtype=bool)
+            return False
         c = lane * w
         lo, hi = c - 0.5 * w, c + 0.5 * w  # lane_span on a constant road
         rows, extra = [], []
@@ -402,7 +403,7 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
                 rows.append(k)
                 extra.append(0.0 if t.length is None else 0.5 * (t.length - L))
         if not rows:
-            return np.ones(n1, dtype=bool)
+            return True
         if len(rows) <= _FLOAT_ROWS:  # Python floats: the same operations, fewer calls
             ev = s_ev.tolist()
             free = [True] * n1
@@ -415,7 +416,7 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
                     d_rear = d0 - t_gap * (0.0 if dv >= 0.0 else dv) + ex  # (9b)
                     if s - d_rear <= ev[i] <= s + d_front:
                         free[i] = False
-            return np.array(free)
+            return free
         st = s_tv[rows]
         d_rear, d_front = box_extent(v_tv[rows], vx0, safety,
                                      np.array(extra)[:, None] if any(extra) else 0.0)
@@ -425,8 +426,17 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
     centre = home * w
     narrow = 0.5 * (w - wc) - mg  # (10a), (10b) first case, less the margin
     wide = 1.5 * w - 0.5 * wc - mg  # (10b) second case, less the margin
-    ey_max = centre + np.where(usable(home + 1), wide, narrow)
-    ey_min = centre - np.where(usable(home - 1), wide, narrow)
+
+    def edge(free, sign: float) -> np.ndarray:
+        """``centre + sign * (wide where free, else narrow)`` [m], on floats where it can."""
+        if free is True or free is False:
+            return np.full(n1, centre + sign * (wide if free else narrow))
+        if isinstance(free, list):
+            return np.array([centre + sign * (wide if f else narrow) for f in free])
+        return centre + sign * np.where(free, wide, narrow)
+
+    ey_max = edge(usable(home + 1), 1.0)
+    ey_min = edge(usable(home - 1), -1.0)
     return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, np.full(n1, road.curvature))
 
 
