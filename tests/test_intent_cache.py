@@ -1,10 +1,13 @@
-"""IntentEstimator.set_steering keeps the discretisation of an unchanged model (no
-matrix exponential per run) and drops it for a new one."""
+"""IntentEstimator's cheaper paths give its bits: set_steering keeps the discretisation of
+an unchanged model (no matrix exponential per run) and drops it for a new one; the gain
+comes from LAPACK directly, as np.linalg.solve would give it."""
 
 import dataclasses
 
 import numpy as np
+import pytest
 
+from steerguard.control import intent
 from steerguard.control.intent import IntentEstimator
 from steerguard.params import SteeringParams
 
@@ -38,3 +41,21 @@ def test_a_new_model_is_discretised_anew():
     assert not np.array_equal(est._discrete(0.01)[0], Ad)
     est.reset()
     assert _feed(est) == _feed(IntentEstimator(stiff))
+
+
+def test_the_gain_from_lapack_equals_numpys_solve(monkeypatch):
+    fast = _feed(IntentEstimator())
+    fast_P = IntentEstimator()
+    _feed(fast_P)
+    monkeypatch.setattr(intent, "_dgesv", lambda S, B: (None, None, np.linalg.solve(S, B), 0))
+    ref_P = IntentEstimator()
+    assert _feed(ref_P) == fast
+    assert np.array_equal(ref_P._P, fast_P._P) and np.array_equal(ref_P._x, fast_P._x)
+
+
+def test_a_singular_innovation_raises_as_numpy_does(monkeypatch):
+    est = IntentEstimator()
+    est.update(0.0, 0.0, 0.0, 0.0)
+    monkeypatch.setattr(intent, "_dgesv", lambda S, B: (None, None, B, 1))
+    with pytest.raises(np.linalg.LinAlgError):
+        est.update(0.01, 0.0, 0.0, 0.0)

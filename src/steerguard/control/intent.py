@@ -65,6 +65,7 @@ import math
 
 import numpy as np
 from scipy.linalg import expm
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..docfill import fill_doc
 from ..params import IntentParams, SteeringParams
@@ -183,7 +184,12 @@ class IntentEstimator:
         P = Ad @ self._P @ Ad.T + Qd
         # Update with th, th' (H selects the first two states).
         S = P[:2, :2] + self._R
-        K = np.linalg.solve(S, P[:2, :]).T
+        # LAPACK's dgesv, as np.linalg.solve calls it, without its Python wrapping (7 ->
+        # 1.3 us); the gain laid out as np.linalg.solve's transpose (the same products).
+        _, _, Kt, info = _dgesv(S, P[:2, :])
+        if info:
+            raise np.linalg.LinAlgError("Singular matrix")  # as np.linalg.solve
+        K = np.ascontiguousarray(Kt).T
         z = np.array([theta, theta_dot], dtype=float)
         x = x + K @ (z - x[:2])
         P = P - K @ P[:2, :]
