@@ -65,6 +65,7 @@ import math
 
 import numpy as np
 from scipy.linalg import expm
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from ..docfill import fill_doc
 from ..params import IntentParams, SteeringParams
@@ -107,6 +108,13 @@ class IntentEstimator:
         if not (J > 0 and b >= 0 and k >= 0):
             raise ValueError(f"steering parameters J_eq={J}, b_eq={b}, k_eq={k}: expected "
                              "J_eq > 0, b_eq >= 0, k_eq >= 0")
+        if (J, b, k) == getattr(self, "_Jbk", None):
+            # The same model: keep its discretisations. Each new one costs a matrix
+            # exponential, and SciPy's wakes OpenBLAS's threads, which then spin on both
+            # cores of a small machine for a while (measured: a paper run of rti-robust
+            # took 2.1 times as long when every reset redid it).
+            return
+        self._Jbk = (J, b, k)
         self._J, self._b, self._k = J, b, k
         self._b_dr = self.params.b_dr_fraction * b
         # Continuous model x = [th, th', th_d, th_d'], u = tau_c (7').
@@ -176,7 +184,12 @@ class IntentEstimator:
         P = Ad @ self._P @ Ad.T + Qd
         # Update with th, th' (H selects the first two states).
         S = P[:2, :2] + self._R
-        K = np.linalg.solve(S, P[:2, :]).T
+        # LAPACK's dgesv, as np.linalg.solve calls it, without its Python wrapping (7 ->
+        # 1.3 us); the gain laid out as np.linalg.solve's transpose (the same products).
+        _, _, Kt, info = _dgesv(S, P[:2, :])
+        if info:
+            raise np.linalg.LinAlgError("Singular matrix")  # as np.linalg.solve
+        K = np.ascontiguousarray(Kt).T
         z = np.array([theta, theta_dot], dtype=float)
         x = x + K @ (z - x[:2])
         P = P - K @ P[:2, :]
