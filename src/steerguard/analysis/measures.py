@@ -45,6 +45,7 @@ At the intervention's start (for the causes of failures)
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -74,6 +75,13 @@ def _none(v) -> float | None:
     return None if v is None or not math.isfinite(v) else float(v)
 
 
+@functools.cache
+def _iso_filter(fs: float) -> np.ndarray:
+    """The 4th-order Butterworth low-pass at ``_CUTOFF_HZ`` for sample rate ``fs`` [Hz], as
+    second-order sections (designed once per rate)."""
+    return signal.butter(4, _CUTOFF_HZ, btype="low", fs=fs, output="sos")
+
+
 def lateral_iso(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: np.ndarray) -> dict:
     """Peak filtered lateral acceleration [m/s^2] and jerk [m/s^3] as ISO 11270 / UN R79
     evaluate them (see the module docstring).
@@ -100,7 +108,7 @@ def lateral_iso(t: np.ndarray, vx: np.ndarray, vy: np.ndarray, r: np.ndarray) ->
     fs = ISO_FS_HZ
     tt = np.arange(t[0], t[-1] + 0.5 / fs, 1.0 / fs)
     ay = np.interp(tt, t, ay)
-    sos = signal.butter(4, _CUTOFF_HZ, btype="low", fs=fs, output="sos")
+    sos = _iso_filter(fs)
     # Odd extension over up to 3 s at both ends: the filter's response lasts about 2 s.
     ay_f = signal.sosfiltfilt(sos, ay, padlen=min(ay.size - 1, int(3 * fs)))
     jerk = np.gradient(ay_f, 1.0 / fs)

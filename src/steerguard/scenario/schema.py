@@ -85,6 +85,7 @@ expected, e.g. ``paper.toml: targets.0.lane = 2: expected an existing lane (-0 .
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import typing
@@ -301,11 +302,17 @@ def _coerce(src: str, key: str, value: Any, tp: Any) -> Any:
     return float(value) if tp is float else value
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict:
+    """The resolved field types of dataclass ``cls`` (resolving them is costly: once)."""
+    return typing.get_type_hints(cls)
+
+
 def _build(cls: type, table: Any, src: str, prefix: str, required: tuple[str, ...] = ()):
     """Make dataclass ``cls`` from a TOML table, naming the key on any error."""
     names = [f.name for f in fields(cls)]
     check_top(table, src, names, required, ScenarioError, prefix)
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     kw = {k: _coerce(src, f"{prefix}.{k}", v, hints[k]) for k, v in table.items()}
     try:
         return cls(**kw)
