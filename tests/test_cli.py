@@ -84,6 +84,20 @@ def test_bench_sim_json(tmp_path):
     res = json.loads(path.read_text())
     # The JSON's shape only: tests never time things (the figure is the benchmark's).
     assert res["realtime_factor"] > 0 and res["sim_s"] == 12.0 and len(res["wall_s"]) == 3
+    assert (res["target_realtime_factor"], res["target_speedup"]) == (500.0, 3.0)
+
+
+def test_bench_sim_targets_name_the_scenario_they_belong_to():
+    from pathlib import Path
+
+    from steerguard.bench.sim import _targets
+    from steerguard.scenario import load_scenario
+
+    root = Path(__file__).parents[1]
+    scene = load_scenario(root / "sweeps/commonroad-scenes/USA_US101-29_1_T-1.toml")
+    assert _targets(scene)["target_realtime_factor"] == 100.0  # recorded traffic
+    assert _targets(load_scenario("curved-road"))["target_realtime_factor"] is None
+    assert _targets(load_scenario("paper"))["target_realtime_factor"] == 500.0
 
 
 

@@ -91,8 +91,7 @@ def run(scenario: str = "paper", kind: str = "rti", repeats: int = 21,
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
         "machine": platform.machine(),
-        "target_realtime_factor": 500.0,
-        "target_speedup": 3.0,
+        **_targets(sc),
     }
     if json_path:
         p = Path(json_path)
@@ -248,8 +247,25 @@ def format_table(res: dict) -> str:
             "| loop | wall ms (median) | x real time | CPU ms (median) | x real time in CPU "
             "time | target |\n|---|---|---|---|---|---|\n"
             f"| {fast} | {res['wall_s_median'] * 1e3:.1f} | {res['realtime_factor']:.0f} | "
-            f"{res['cpu_s_median'] * 1e3:.1f} | {res['cpu_realtime_factor']:.0f} | >= 500 |\n"
+            f"{res['cpu_s_median'] * 1e3:.1f} | {res['cpu_realtime_factor']:.0f} | "
+            f"{_at_least(res['target_realtime_factor'])} |\n"
             f"| today's (reference) | {res['reference_wall_s_median'] * 1e3:.1f} | "
             f"{res['reference_realtime_factor']:.0f} | {res['reference_cpu_s_median'] * 1e3:.1f}"
             f" | {res['reference_cpu_realtime_factor']:.0f} | |\n"
-            f"| speed-up | | {res['speedup']:.2f} | | {res['cpu_speedup']:.2f} | >= 3 |")
+            f"| speed-up | | {res['speedup']:.2f} | | {res['cpu_speedup']:.2f} | "
+            f"{_at_least(res['target_speedup'])} |")
+
+
+def _targets(sc) -> dict:
+    """The targets of the benchmark for ``sc``: the paper case at least 500 x real time and
+    3 x the reference loop; a scene of recorded traffic at least 100 x real time; none for
+    other scenarios (None)."""
+    if sc.name == "paper" and sc.replay is None:
+        return {"target_realtime_factor": 500.0, "target_speedup": 3.0}
+    if sc.replay is not None and sc.replay.vehicles:
+        return {"target_realtime_factor": 100.0, "target_speedup": None}
+    return {"target_realtime_factor": None, "target_speedup": None}
+
+
+def _at_least(target: float | None) -> str:
+    return "" if target is None else f">= {target:g}"
