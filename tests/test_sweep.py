@@ -445,6 +445,26 @@ def test_report_lists_variants_compares_controllers_and_explains_induced_cases(t
            "completed" in text and "median depth 0.16 m" in text
 
 
+def test_report_lists_an_induced_case_whose_varied_keys_are_words(tmp_path):
+    import json
+
+    from steerguard.analysis.report import write_report
+
+    (tmp_path / "sweep.json").write_text(json.dumps({
+        "hash": "0" * 64, "name": "t", "source": "t.toml", "n_cases": 1,
+        "controllers": ["rti", "none"], "keys": ["driver.model", "ego.speed"],
+        "report": {}, "variants": {}}))
+    safe = {"collision": False, "box_entry": False, "min_distance_m": 3.0,
+            "max_abs_torque_nm": 0.0, "lane_change_completed": True,
+            "driver.model": "two-point", "ego.speed": 10.0}
+    rows = [{"case": 0, "controller": "none", **safe, "box_clearance_m": 0.3},
+            {"case": 0, "controller": "rti", **safe, "box_entry": True,
+             "max_abs_torque_nm": 3.0, "max_box_depth_m": 0.16}]
+    _write_results(tmp_path, rows)
+    text = write_report(tmp_path, figures=False).read_text()
+    assert "| rti | 0 | all | two-point | 10 |" in text  # the word as it is, the number
+
+
 def test_report_compares_each_controller_with_the_baseline_case_by_case(tmp_path):
     import json
 

@@ -95,8 +95,12 @@ def _pct(v: float | None) -> str:
 
 
 def _num(v) -> str:
+    """A number to 3 significant digits; "-" for none; a value that is not a number (a
+    varied key such as ``driver.model``) as it is."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return str(v)
     return f"{v:.3g}"
 
 
