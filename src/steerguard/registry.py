@@ -61,7 +61,7 @@ PRESETS: dict[str, ControllerVariant] = {
         "rti-robust", "rti-branch",
         (("controller.prediction", "intent"), ("safety.margin", 0.35),
          ("monitor.override_rule", "torque-time"), ("monitor.override_torque", 3.5),
-         ("monitor.override_impulse", 0.6)),
+         ("monitor.override_impulse", 0.6), ("monitor.rate_down", 2.5)),
         "The recommended controller: the RTI torque MPC that chooses between abort and "
         "finish (steerguard.control.robust: the finish branch, the target lane ahead of "
         "the TV's box, whenever it is clear), its prediction the driver's largest recent "
