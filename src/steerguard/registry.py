@@ -68,7 +68,8 @@ PRESETS: dict[str, ControllerVariant] = {
         "estimated torque held over the horizon whatever his reaction, a 0.35 m lateral "
         "margin, and the monitor's torque-time override rule (a one-sided CUSUM of the "
         "opposing torque over 3.5 Nm latching at 0.6 Nm s, or at once at 9.25 Nm) that "
-        "lets a reflex of the arms pass and a held effort override. Measured on "
+        "lets a reflex of the arms pass and a held effort override, its torque falling "
+        "at most 2.5 Nm/s (a driver held back is not let go at once). Measured on "
         "sweeps/driver-models.toml: see docs/results/driver-models.md."),
 }
 """Named controller variants beyond the paper, usable wherever a kind is (``run
