@@ -9,6 +9,7 @@ constant speed, each TV by the IDM, its lateral position held (docs/equations.md
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from itertools import accumulate
@@ -339,15 +340,11 @@ def lateral_bounds(
     return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, kappa)
 
 
-_ARANGE: dict[int, np.ndarray] = {}
-
-
+@functools.cache
 def _arange(n: int) -> np.ndarray:
     """``np.arange(n)`` as floats, made once per ``n`` (read only)."""
-    a = _ARANGE.get(n)
-    if a is None:
-        a = _ARANGE[n] = np.arange(n, dtype=float)
-        a.flags.writeable = False
+    a = np.arange(n, dtype=float)
+    a.flags.writeable = False
     return a
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -46,14 +47,10 @@ DAQP (dual active set, dense) and qrqp (CasADi's own active set) generate self-c
 C (qrqp without any library), see :mod:`steerguard.control.codegen`."""
 
 
-_LIBC: list = []
-
-
+@functools.cache
 def _libc() -> ctypes.CDLL:
     """The C library, loaded once (each ``CDLL`` builds classes: 20 us)."""
-    if not _LIBC:
-        _LIBC.append(ctypes.CDLL(None))
-    return _LIBC[0]
+    return ctypes.CDLL(None)
 
 
 @contextlib.contextmanager
