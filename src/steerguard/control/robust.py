@@ -16,7 +16,18 @@ box (9), pushing him back turns him into the box instead (a sweep's ``induced`` 
 
 The finish branch's feasible set contains the abort branch's, so its optimal cost (13a)
 is never higher: the rule "the feasible branch with the lower cost" takes the finish
-branch whenever it is safe, and solves one OCP per step (no second QP). The prediction
+branch whenever it is safe, and solves one OCP per step (no second QP).
+
+Once the abort branch acts, it is *held* (``hold``): the bound on the conflict's side is the
+home lane's centre at every step of the horizon, instead of the lane line where a box
+covers the EV, until the conflict is over. The least-torque plan of (10) stops the EV at
+the line; a driver who yields in proportion to the torque he feels then keeps part of his
+lane change, and as the torque fades his target returns. The hold ends when finishing into
+the conflict's lane would be clear (:func:`~.constraints.finish_clear`, its TVs following
+by the IDM (8a) as hard as it brakes), when the EV's home lane changes, when the
+assistance is switched off or a fallback acts, and, for good, when the driver steers with
+the push by more than ``hold_abort`` (he gave up: the least torque suffices). The
+monitor's override rule is unchanged. The prediction
 is the controller's own (``prediction = "intent"``: the driver's estimated torque carried
 over the horizon with no reaction to the torque, the worst case of the reactions abort,
 partial and none).
@@ -24,19 +35,21 @@ partial and none).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from ..params import IdentificationParams, IntentParams, SteeringParams
 from ..road import has_lane, lane_centre, lane_of
-from ..state import Observation, X
+from ..state import Command, Observation, X
 from .adaptation import W_MAX, Adaptation, make_adaptation
 from .constraints import Bounds, finish_clear, lateral_bounds
 from .mpc import TorqueMPC
 
 __all__ = ["BranchingMPC", "HoldingAdaptation", "rti_branch", "FINISH_OFFSET",
-           "FINISH_HORIZON", "FINISH_BRAKE", "HOLD_TIME", "W_MARGIN", "ACTING_NM"]
+           "FINISH_HORIZON", "FINISH_BRAKE", "HOLD_ABORT", "HOLD_TIME", "W_MARGIN",
+           "ACTING_NM"]
 
 FINISH_OFFSET = 1.0
 """CoG offset from the home lane's centre from which the finish branch is considered [m]
@@ -47,6 +60,10 @@ FINISH_BRAKE = 2.0
 """Largest deceleration a TV may need to follow the finishing EV [m/s^2] (our assumption:
 firm but ordinary braking, above the IDM's comfortable 1.15 m/s^2)."""
 
+
+HOLD_ABORT = 0.5
+"""Driver torque with the held push (away from the conflict) that ends the hold [Nm]: he
+steers back himself."""
 
 HOLD_TIME = 1.5
 """How long the robust prediction holds the driver's largest recent torque [s]."""
@@ -145,31 +162,70 @@ class BranchingMPC(TorqueMPC):
         Horizon of the finish check [s].
     finish_brake : float, optional
         Largest TV deceleration the finish branch may ask for [m/s^2].
+    hold : bool, optional
+        Hold the abort branch until the conflict is over (module docstring).
+    hold_abort : float, optional
+        Driver torque with the push that ends the hold for good [Nm].
     **params
         Keyword arguments of :class:`TorqueMPC`.
     """
 
     def __init__(self, finish_offset: float = FINISH_OFFSET,
                  finish_horizon: float = FINISH_HORIZON, finish_brake: float = FINISH_BRAKE,
-                 **params) -> None:
+                 hold: bool = True, hold_abort: float = HOLD_ABORT, **params) -> None:
         for name, v in (("finish_offset", finish_offset), ("finish_horizon", finish_horizon),
-                        ("finish_brake", finish_brake)):
+                        ("finish_brake", finish_brake), ("hold_abort", hold_abort)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"BranchingMPC.{name} = {v!r}: expected a positive number")
         self.finish_offset = float(finish_offset)
         self.finish_horizon = float(finish_horizon)
         self.finish_brake = float(finish_brake)
+        self.hold = bool(hold)
+        self.hold_abort = float(hold_abort)
         super().__init__(**params)
         self.kind = "rti-branch"
 
     def reset(self) -> None:
-        """Forget the plan and the branch counts (a new run)."""
+        """Forget the plan, the branch counts and the hold (a new run)."""
         super().reset()
         self.finish_solves = 0
         """Solves that took the finish branch since the last reset [-]."""
+        self.held_solves = 0
+        """Solves whose abort branch was held since the last reset [-]."""
+        self._finishing = False  # the last solve took the finish branch
+        # (push sign: -1 answers a conflict at +e_y, 0 the driver gave up; home lane; the
+        # conflict's lane) while the abort branch is held, else None
+        self._held: tuple[float, int, int] | None = None
+
+    def step(self, obs: Observation) -> Command:
+        """:meth:`TorqueMPC.step`, then whether the abort branch is held at the next solve
+        (module docstring)."""
+        cmd = super().step(obs)
+        if not (self.hold and obs.active) or cmd.info.status != "ok":
+            self._held = None  # switched off, or a fallback acts: its moves stand
+            return cmd
+        zeta0 = np.asarray(obs.state, dtype=float)
+        ey0, s0, vx0 = float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX])
+        home = lane_of(self.road, ey0, s0)
+        if self._held is None:
+            u0 = float(cmd.moves[0])
+            if not self._finishing and abs(u0) > ACTING_NM:  # the abort branch acts
+                sign = math.copysign(1.0, u0)
+                self._held = (sign, home, home - int(sign))
+            return cmd
+        sign, held_home, lane = self._held
+        n = max(1, round(self.finish_horizon / self.mpc.Ts))
+        if home != held_home or self._finishing or finish_clear(
+                s0, vx0, obs.targets, lane, n, self.mpc.Ts, self.vehicle, self.safety,
+                self.idm):
+            self._held = None  # the conflict is over, or he changed lanes
+        elif sign * float(obs.tau_d) > self.hold_abort:
+            self._held = (0.0, held_home, lane)  # he steers back himself: for good
+        return cmd
 
     def _bounds(self, zeta0: np.ndarray, obs: Observation) -> Bounds:
-        """The finish branch's bounds when it is available and clear, else (10)."""
+        """The finish branch's bounds when it is available and clear, else (10), held at the
+        home lane's centre on the conflict's side while the abort branch is held."""
         ey0, s0, vx0 = float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX])
         home = lane_of(self.road, ey0, s0)
         off = ey0 - lane_centre(self.road, home, s0)  # [m] from the home lane's centre
@@ -180,10 +236,20 @@ class BranchingMPC(TorqueMPC):
                     s0, vx0, obs.targets, lane, n, self.mpc.Ts, self.vehicle, self.safety,
                     self.idm, self.finish_brake):
                 self.finish_solves += 1
+                self._finishing = True
                 others = tuple(t for t in obs.targets if t.lane != lane)
                 return lateral_bounds(ey0, s0, vx0, others, self.mpc.N, self.mpc.Ts,
                                       self.road, self.vehicle, self.safety, self.idm)
-        return super()._bounds(zeta0, obs)
+        self._finishing = False
+        b = super()._bounds(zeta0, obs)
+        if self._held is not None and self._held[0] != 0.0:
+            self.held_solves += 1
+            c = lane_centre(self.road, home, s0)  # held: back to the home lane's centre
+            if self._held[0] < 0:
+                b = dataclasses.replace(b, ey_max=np.minimum(b.ey_max, c))
+            else:
+                b = dataclasses.replace(b, ey_min=np.maximum(b.ey_min, c))
+        return b
 
 
 def rti_branch(steering: SteeringParams = SteeringParams(), identify: bool = False,
