@@ -172,3 +172,62 @@ def test_the_held_prediction_keeps_the_largest_recent_driver_torque():
     w_at_1 = dict(peaks)[1.0]
     assert w_at_1 > 1.0
     assert all(w >= w_at_1 - 1e-9 for t, w in peaks if 1.0 <= t <= 2.0)
+
+
+def _partial_case():
+    """A two-point driver who yields in proportion to the felt torque: draw 302 of
+    sweeps/driver-models.toml's grid with the tuning seed 1301 (EV 10.6 m/s, the TV 35 m
+    behind at 18.1 m/s, lane change 5.4 s from 2.2 s)."""
+    import dataclasses
+
+    from steerguard.scenario.schema import scenario_from_dict
+    from steerguard.scenario.sweepfile import read_sweep
+
+    path = Path(__file__).parents[1] / "sweeps" / "driver-models.toml"
+    sw = dataclasses.replace(read_sweep(path), seed=1301)
+    case = sw.case(302)
+    assert case.values["driver.model"] == "two-point"
+    assert case.values["driver.reaction"] == "partial"
+    return scenario_from_dict(case.scenario, "x")
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_the_held_abort_keeps_a_partial_driver_out_where_the_line_bound_does_not():
+    from steerguard.analysis.classes import is_unsafe
+    from steerguard.analysis.metrics import summarize
+    from steerguard.experiment import build_controller, run_scenario, with_preset
+
+    sc, kind = with_preset(_partial_case(), "rti-robust")
+    runs = {}
+    for hold in (True, False):
+        ctrl = build_controller(sc, kind)
+        ctrl.controller.hold = hold
+        runs[hold] = (summarize(run_scenario(sc, kind, controller=ctrl, name="x")),
+                      ctrl.controller.held_solves)
+    (held, n_held), (line, n_line) = runs[True], runs[False]
+    assert is_unsafe(summarize(run_scenario(sc, "none")))  # he needs help
+    assert is_unsafe(line) and n_line == 0  # the least torque at the line: he gets in
+    assert not is_unsafe(held) and n_held > 0  # held at the centre: he stays out
+    assert held["limit_violations"] == 0 and held["min_ey_m"] > -0.77  # not across his lane
+
+
+def test_the_hold_ends_when_the_driver_steers_back_himself_the_paper_case_unchanged():
+    from steerguard.experiment import build_controller, run_scenario, with_preset
+    from steerguard.scenario.library import load_scenario
+
+    sc, kind = with_preset(load_scenario("paper"), "rti-robust")  # the compliant driver
+    out = {}
+    for hold in (True, False):
+        ctrl = build_controller(sc, kind)
+        ctrl.controller.hold = hold
+        log = run_scenario(sc, kind, controller=ctrl, name="x")
+        out[hold] = (np.asarray(log.column("tau_c")), ctrl.controller.held_solves)
+    assert 0 < out[True][1] <= 5  # held for a few solves, until he steered back
+    np.testing.assert_allclose(out[True][0], out[False][0], rtol=0, atol=1e-9)  # unchanged
+
+
+def test_a_bad_hold_abort_is_refused():
+    from steerguard.control.robust import rti_branch
+
+    with pytest.raises(ValueError, match="hold_abort"):
+        rti_branch(hold_abort=-1.0)

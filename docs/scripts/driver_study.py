@@ -1,6 +1,7 @@
 """The must-show table of a driver study: per driver model, reaction and controller.
 
-    python docs/scripts/driver_study.py OUT/results.csv [--controllers a,b,...]
+    python docs/scripts/driver_study.py OUT/results.csv [MORE/results.csv ...]
+        [--controllers a,b,...]
 
 From a sweep's results.csv (sweeps/driver-models.toml, sweeps/driver-models-paper.toml,
 or any sweep; a sweep that does not vary ``driver.model`` / ``driver.reaction`` is one
@@ -11,7 +12,13 @@ needless and induced cases; runs with a limit violation of the monitor
 (``limit_violations > 0``); ``lane kept``, of the cases whose unassisted driver completed
 his lane change, those in which he also completed it assisted (the insisting driver gets
 his way); the runs that acted and in how many the driver-override latch fired
-(``override_s > 0``). Prints markdown (docs/results/driver-models.md).
+(``override_s > 0``). Several results.csv of sweeps with the same cases (the same seed,
+grid and draws, e.g. sweeps/driver-models-baselines.toml and
+sweeps/driver-models-recommended.toml) are read as one: a (case, controller) pair present
+in more than one keeps its first row. Then the totals per controller: abort and partial
+avoided of those that need help, and their new collisions; none and resist new collisions
+and lane kept; needless, induced and limit violations over all. Prints markdown
+(docs/results/driver-models.md).
 """
 
 from __future__ import annotations
@@ -24,11 +31,15 @@ from steerguard.analysis.classes import acted, class_rows, read_results
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("results", help="a sweep's results.csv")
+    ap.add_argument("results", nargs="+", help="results.csv of sweeps with the same cases")
     ap.add_argument("--controllers", default="", help="comma-separated, in this order")
     args = ap.parse_args()
-    rows = [r for r in read_results(args.results) if not r.get("error")]
-    errors = sum(1 for r in read_results(args.results) if r.get("error"))
+    seen: dict[tuple, dict] = {}
+    for path in args.results:
+        for r in read_results(path):
+            seen.setdefault((r["case"], r["controller"]), r)
+    rows = [r for r in seen.values() if not r.get("error")]
+    errors = sum(1 for r in seen.values() if r.get("error"))
     cls = {(c["case"], c["controller"]): c["class"] for c in class_rows(rows)}
     twin = {r["case"]: r for r in rows if r["controller"] == "none"}
     order = [c for c in args.controllers.split(",") if c]
@@ -45,6 +56,7 @@ def main() -> None:
     print("| model | reaction | controller | cases | need | avoided | new coll. | needless "
           "| induced | limit viol. | lane kept | acted | latch fired |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    tot: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for key in sorted(groups, key=rank):
         model, reaction, ctl = key
         rs = groups[key]
@@ -61,6 +73,25 @@ def main() -> None:
         print(f"| {model} | {reaction} | `{ctl}` | {len(rs)} | {need} | {avoided} ({pct}) "
               f"| {new_coll} | {c.count('needless')} | {c.count('induced')} | {viol} "
               f"| {kept}/{len(lc)} | {len(act)} | {fired} |")
+        t = tot[ctl]
+        t["cases"] += len(rs)
+        yields = reaction in ("abort", "partial") or reaction == "-"
+        t["need" if yields else "ny_need"] += need
+        t["avoided" if yields else "ny_avoided"] += avoided
+        t["coll" if yields else "ny_coll"] += new_coll
+        if not yields:
+            t["kept"] += kept
+            t["lc"] += len(lc)
+        t["bad"] += c.count("needless") + c.count("induced") + viol
+    print("\n| controller | cases | abort + partial: avoided / need | their new collisions "
+          "| none + resist: new collisions | lane kept | needless, induced or limit "
+          "violations |")
+    print("|---|---|---|---|---|---|---|")
+    for ctl in sorted(tot, key=lambda c: (order.index(c) if c in order else len(order), c)):
+        t = tot[ctl]
+        pct = f" ({100 * t['avoided'] / t['need']:.1f} %)" if t["need"] else ""
+        print(f"| `{ctl}` | {t['cases']} | {t['avoided']}/{t['need']}{pct} | {t['coll']} "
+              f"| {t['ny_coll']} | {t['kept']}/{t['lc']} | {t['bad']} |")
     print(f"\nruns that raised: {errors}")
 
 

@@ -64,7 +64,9 @@ PRESETS: dict[str, ControllerVariant] = {
          ("monitor.override_impulse", 0.6), ("monitor.rate_down", 2.5)),
         "The recommended controller: the RTI torque MPC that chooses between abort and "
         "finish (steerguard.control.robust: the finish branch, the target lane ahead of "
-        "the TV's box, whenever it is clear), its prediction the driver's largest recent "
+        "the TV's box, whenever it is clear; once the abort branch acts it is held, the "
+        "conflict side's bound at the home lane's centre, until the conflict is over or "
+        "the driver steers back himself), its prediction the driver's largest recent "
         "estimated torque held over the horizon whatever his reaction, a 0.35 m lateral "
         "margin, and the monitor's torque-time override rule (a one-sided CUSUM of the "
         "opposing torque over 3.5 Nm latching at 0.6 Nm s, or at once at 9.25 Nm) that "
