@@ -25,12 +25,13 @@ the line; a driver who yields in proportion to the torque he feels then keeps pa
 lane change, and as the torque fades his target returns. The hold ends when finishing into
 the conflict's lane would be clear (:func:`~.constraints.finish_clear`, its TVs following
 by the IDM (8a) as hard as it brakes), when the EV's home lane changes, when the
-assistance is switched off or a fallback acts, and, for good, when the driver steers with
-the push by more than ``hold_abort`` (he gave up: the least torque suffices). The
-monitor's override rule is unchanged. The prediction
-is the controller's own (``prediction = "intent"``: the driver's estimated torque carried
-over the horizon with no reaction to the torque, the worst case of the reactions abort,
-partial and none).
+assistance is switched off or a fallback acts, and, for the rest of the conflict, when the
+driver steers with the push by more than ``hold_abort`` (he gave up: the least torque
+suffices). The monitor's override rule is unchanged.
+
+The prediction is the controller's own (``prediction = "intent"``: the driver's estimated
+torque carried over the horizon with no reaction to the torque, the worst case of the
+reactions abort, partial and none).
 """
 
 from __future__ import annotations
@@ -165,7 +166,7 @@ class BranchingMPC(TorqueMPC):
     hold : bool, optional
         Hold the abort branch until the conflict is over (module docstring).
     hold_abort : float, optional
-        Driver torque with the push that ends the hold for good [Nm].
+        Driver torque with the push that ends the hold for the rest of the conflict [Nm].
     **params
         Keyword arguments of :class:`TorqueMPC`.
     """
@@ -220,7 +221,7 @@ class BranchingMPC(TorqueMPC):
                 self.idm):
             self._held = None  # the conflict is over, or he changed lanes
         elif sign * float(obs.tau_d) > self.hold_abort:
-            self._held = (0.0, held_home, lane)  # he steers back himself: for good
+            self._held = (0.0, held_home, lane)  # he steers back himself: not again this conflict
         return cmd
 
     def _bounds(self, zeta0: np.ndarray, obs: Observation) -> Bounds:
