@@ -75,7 +75,7 @@ def main() -> None:
               f"| {kept}/{len(lc)} | {len(act)} | {fired} |")
         t = tot[ctl]
         t["cases"] += len(rs)
-        yields = reaction in ("abort", "partial") or reaction == "-"
+        yields = reaction in ("abort", "partial", "-")  # "-": the compliant driver
         t["need" if yields else "ny_need"] += need
         t["avoided" if yields else "ny_avoided"] += avoided
         t["coll" if yields else "ny_coll"] += new_coll

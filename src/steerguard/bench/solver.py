@@ -217,7 +217,7 @@ DEFAULT_METHODS = ("rti", "rti2", "rti-daqp", "rti-hpipm", "gn", "gn-hpipm", "fa
 METHODS = (*DEFAULT_METHODS, "rti-qrqp", "c-qrqp", "rti-robust")
 """``rti-robust``: the recommended controller's MPC (:mod:`steerguard.control.robust`, with
 the held intent-aware prediction), timed as its solve plus its finish check
-(:func:`~steerguard.control.constraints.finish_clear`), which the other methods do not
+(:func:`~steerguard.control.constraints.finish_check`), which the other methods do not
 have."""
 
 
@@ -284,7 +284,7 @@ def run(horizon: int = 10, json_path: str | None = None, min_solves: int = 600,
                 safety=dataclasses.replace(SafetyParams(), margin=0.35))
             # its extra work: the finish check (the bounds (10) are outside the timed
             # region for every method, as for rti)
-            _wall_timed(robust, "finish_clear", branch_ms)
+            _wall_timed(robust, "finish_check", branch_ms)
         else:
             todo[name] = TorqueMPC(mpc=mpc, solver=name)
     methods = todo

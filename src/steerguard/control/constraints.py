@@ -16,13 +16,15 @@ from itertools import accumulate
 
 import numpy as np
 
+from ..docfill import fill_doc
 from ..models.idm import idm_accel, preceding
 from ..models.idm import predict as idm_predict
 from ..params import IDMParams, RoadParams, SafetyParams, VehicleParams
 from ..road import curvature_at, has_lane, lane_centre, lane_of, lane_span
 from ..state import TargetObservation
 
-__all__ = ["Bounds", "box_extent", "predict_targets", "lateral_bounds", "finish_clear"]
+__all__ = ["Bounds", "box_extent", "predict_targets", "lateral_bounds", "finish_check",
+           "finish_clear"]
 
 
 @dataclass(frozen=True)
@@ -437,6 +439,71 @@ def _constant_road_bounds(home: int, s_ev: np.ndarray, s_tv: np.ndarray, v_tv: n
     return Bounds(ey_min, ey_max, s_ev, s_tv, v_tv, home, np.full(n1, road.curvature))
 
 
+_FINISH_P = """s0 : float
+    EV arc length at the solve [m].
+vx0 : float
+    EV longitudinal speed at the solve [m/s], held constant.
+targets : tuple of TargetObservation
+    The TVs at the solve.
+lane : int
+    The lane the EV would finish in, relative to its starting lane [-].
+n_steps : int
+    Steps of the check [-] (its horizon is ``n_steps * Ts``, may exceed the OCP's).
+Ts : float
+    Step [s].
+vehicle : VehicleParams
+    Car length [m] for the IDM gaps.
+safety : SafetyParams
+    Safety box (9): d0 [m], time gap [s].
+idm : IDMParams
+    IDM of the TV prediction."""
+
+
+@fill_doc(finish_p=_FINISH_P)
+def finish_check(
+    s0: float,
+    vx0: float,
+    targets: tuple[TargetObservation, ...],
+    lane: int,
+    n_steps: int,
+    Ts: float,
+    vehicle: VehicleParams,
+    safety: SafetyParams,
+    idm: IDMParams,
+) -> tuple[bool, float]:
+    """The EV finishing its lane change into ``lane`` now, against that lane's TVs over
+    ``n_steps`` steps of ``Ts``: whether a safety box (9) covers it, and how hard a TV
+    brakes to follow it (the finish branch of the bounds, the target lane ahead of the TV).
+
+    Once the EV is in ``lane`` a reacting TV behind it follows it, so the TVs are
+    predicted by the IDM (8a) with the EV (at constant speed) as a leader in ``lane``
+    (:func:`predict_targets` with ``ev_lane``); a box covers the EV if its predicted s is
+    inside a box (9a), (9b) of a TV in ``lane`` at some step 0..n_steps.
+
+    Parameters
+    ----------
+    {finish_p}
+
+    Returns
+    -------
+    tuple of (bool, float)
+        Whether a box of a TV in ``lane`` covers the EV's predicted s at some step, and the
+        largest deceleration of a TV of ``lane`` over the steps [m/s^2] (0 when none
+        brakes, or the lane has no TV).
+    """
+    if not any(t.lane == lane for t in targets):
+        return False, 0.0
+    s_tv, v_tv = predict_targets(targets, n_steps, Ts, idm, vehicle.length,
+                                 ev_s=s0, ev_v=vx0, ev_lane=lane)
+    s_ev = s0 + Ts * vx0 * np.arange(n_steps + 1)
+    d_rear, d_front = box_extent(v_tv, vx0, safety)
+    covered = (s_ev >= s_tv - d_rear) & (s_ev <= s_tv + d_front)
+    in_lane = np.array([t.lane == lane for t in targets])
+    brake = -np.diff(v_tv[in_lane], axis=1) / Ts
+    return bool(np.any(covered[in_lane])), float(brake.max(initial=0.0))
+
+
+@fill_doc(finish_p=_FINISH_P)
 def finish_clear(
     s0: float,
     vx0: float,
@@ -450,34 +517,12 @@ def finish_clear(
     max_brake: float = float("inf"),
 ) -> bool:
     """Whether the EV, finishing its lane change into ``lane`` now, stays ahead of every
-    safety box (9) of that lane's TVs over ``n_steps`` steps of ``Ts``: the finish branch
-    of the bounds, the target lane ahead of the TV.
-
-    Once the EV is in ``lane`` a reacting TV behind it follows it, so the TVs are
-    predicted by the IDM (8a) with the EV (at constant speed) as a leader in ``lane``
-    (:func:`predict_targets` with ``ev_lane``); the EV is clear if its predicted s is
-    outside every box (9a), (9b) of a TV in ``lane`` at every step 0..n_steps.
+    safety box (9) of that lane's TVs over ``n_steps`` steps of ``Ts`` with none of them
+    braking harder than ``max_brake`` [m/s^2] (default: any): :func:`finish_check`.
 
     Parameters
     ----------
-    s0 : float
-        EV arc length at the solve [m].
-    vx0 : float
-        EV longitudinal speed at the solve [m/s], held constant.
-    targets : tuple of TargetObservation
-        The TVs at the solve.
-    lane : int
-        The lane the EV would finish in, relative to its starting lane [-].
-    n_steps : int
-        Steps of the check [-] (its horizon is ``n_steps * Ts``, may exceed the OCP's).
-    Ts : float
-        Step [s].
-    vehicle : VehicleParams
-        Car length [m] for the IDM gaps.
-    safety : SafetyParams
-        Safety box (9): d0 [m], time gap [s].
-    idm : IDMParams
-        IDM of the TV prediction.
+    {finish_p}
     max_brake : float, optional
         Largest deceleration a TV of ``lane`` may need to follow the EV [m/s^2]; a
         prediction that brakes harder at any step is not clear (default: any).
@@ -488,13 +533,5 @@ def finish_clear(
         True when no box of a TV in ``lane`` covers the EV's predicted s and none of its
         TVs brakes harder than ``max_brake``.
     """
-    if not any(t.lane == lane for t in targets):
-        return True
-    s_tv, v_tv = predict_targets(targets, n_steps, Ts, idm, vehicle.length,
-                                 ev_s=s0, ev_v=vx0, ev_lane=lane)
-    s_ev = s0 + Ts * vx0 * np.arange(n_steps + 1)
-    d_rear, d_front = box_extent(v_tv, vx0, safety)
-    covered = (s_ev >= s_tv - d_rear) & (s_ev <= s_tv + d_front)
-    in_lane = np.array([t.lane == lane for t in targets])
-    brake = -np.diff(v_tv[in_lane], axis=1) / Ts
-    return not (bool(np.any(covered[in_lane])) or bool(np.any(brake > max_brake)))
+    covered, brake = finish_check(s0, vx0, targets, lane, n_steps, Ts, vehicle, safety, idm)
+    return not covered and not brake > max_brake

@@ -23,11 +23,11 @@ home lane's centre at every step of the horizon, instead of the lane line where 
 covers the EV, until the conflict is over. The least-torque plan of (10) stops the EV at
 the line; a driver who yields in proportion to the torque he feels then keeps part of his
 lane change, and as the torque fades his target returns. The hold ends when finishing into
-the conflict's lane would be clear (:func:`~.constraints.finish_clear`, its TVs following
-by the IDM (8a) as hard as it brakes), when the EV's home lane changes, when the
-assistance is switched off or a fallback acts, and, for the rest of the conflict, when the
-driver steers with the push by more than ``hold_abort`` (he gave up: the least torque
-suffices). The monitor's override rule is unchanged.
+the conflict's lane would be clear (:func:`~.constraints.finish_check`: no box covers the
+EV, its TVs following by the IDM (8a) as hard as it brakes), when the EV's home lane
+changes, when the assistance is switched off or a fallback acts, and, for the rest of the
+conflict, when the driver steers with the push by more than ``hold_abort`` (he gave up:
+the least torque suffices). The monitor's override rule is unchanged.
 
 The prediction is the controller's own (``prediction = "intent"``: the driver's estimated
 torque carried over the horizon with no reaction to the torque, the worst case of the
@@ -45,7 +45,7 @@ from ..params import IdentificationParams, IntentParams, SteeringParams
 from ..road import has_lane, lane_centre, lane_of
 from ..state import Command, Observation, X
 from .adaptation import W_MAX, Adaptation, make_adaptation
-from .constraints import Bounds, finish_clear, lateral_bounds
+from .constraints import Bounds, finish_check, lateral_bounds
 from .mpc import TorqueMPC
 
 __all__ = ["BranchingMPC", "HoldingAdaptation", "rti_branch", "FINISH_OFFSET",
@@ -194,9 +194,12 @@ class BranchingMPC(TorqueMPC):
         self.held_solves = 0
         """Solves whose abort branch was held since the last reset [-]."""
         self._finishing = False  # the last solve took the finish branch
-        # (push sign: -1 answers a conflict at +e_y, 0 the driver gave up; home lane; the
-        # conflict's lane) while the abort branch is held, else None
-        self._held: tuple[float, int, int] | None = None
+        # The last solve's home lane, s [m], v_x [m/s] and finish check (lane, covered,
+        # braking [m/s^2]) or None, which step() reuses for the same observation.
+        self._solved: tuple[int, float, float, tuple[int, bool, float] | None] | None = None
+        # (push sign: -1 answers a conflict at +e_y; home lane; still pushing: False once
+        # the driver steered back himself) while the abort branch is held, else None
+        self._held: tuple[float, int, bool] | None = None
 
     def step(self, obs: Observation) -> Command:
         """:meth:`TorqueMPC.step`, then whether the abort branch is held at the next solve
@@ -205,24 +208,31 @@ class BranchingMPC(TorqueMPC):
         if not (self.hold and obs.active) or cmd.info.status != "ok":
             self._held = None  # switched off, or a fallback acts: its moves stand
             return cmd
-        zeta0 = np.asarray(obs.state, dtype=float)
-        ey0, s0, vx0 = float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX])
-        home = lane_of(self.road, ey0, s0)
+        home, s0, vx0, check = self._solved  # _bounds ran on this observation
         if self._held is None:
             u0 = float(cmd.moves[0])
             if not self._finishing and abs(u0) > ACTING_NM:  # the abort branch acts
-                sign = math.copysign(1.0, u0)
-                self._held = (sign, home, home - int(sign))
+                self._held = (math.copysign(1.0, u0), home, True)
             return cmd
-        sign, held_home, lane = self._held
-        n = max(1, round(self.finish_horizon / self.mpc.Ts))
-        if home != held_home or self._finishing or finish_clear(
-                s0, vx0, obs.targets, lane, n, self.mpc.Ts, self.vehicle, self.safety,
-                self.idm):
-            self._held = None  # the conflict is over, or he changed lanes
-        elif sign * float(obs.tau_d) > self.hold_abort:
-            self._held = (0.0, held_home, lane)  # he steers back himself: not again this conflict
+        sign, held_home, pushing = self._held
+        if home != held_home or self._finishing:
+            self._held = None  # he changed lanes, or finishes
+            return cmd
+        lane = home - int(sign)  # the conflict's lane
+        if check is not None and check[0] == lane:
+            covered = check[1]
+        else:
+            covered, _ = finish_check(s0, vx0, obs.targets, lane, self._finish_steps(),
+                                      self.mpc.Ts, self.vehicle, self.safety, self.idm)
+        if not covered:
+            self._held = None  # finishing would be clear, its TVs braking as they must
+        elif pushing and sign * float(obs.tau_d) > self.hold_abort:
+            self._held = (sign, home, False)  # he steers back himself: not again this conflict
         return cmd
+
+    def _finish_steps(self) -> int:
+        """Steps of ``mpc.Ts`` in the finish check's horizon [-]."""
+        return max(1, round(self.finish_horizon / self.mpc.Ts))
 
     def _bounds(self, zeta0: np.ndarray, obs: Observation) -> Bounds:
         """The finish branch's bounds when it is available and clear, else (10), held at the
@@ -230,20 +240,24 @@ class BranchingMPC(TorqueMPC):
         ey0, s0, vx0 = float(zeta0[X.EY]), float(zeta0[X.S]), float(zeta0[X.VX])
         home = lane_of(self.road, ey0, s0)
         off = ey0 - lane_centre(self.road, home, s0)  # [m] from the home lane's centre
+        check = None
+        self._finishing = False
         if abs(off) >= self.finish_offset and obs.targets:
             lane = home + (1 if off > 0 else -1)
-            n = max(1, round(self.finish_horizon / self.mpc.Ts))
-            if has_lane(self.road, lane) and finish_clear(
-                    s0, vx0, obs.targets, lane, n, self.mpc.Ts, self.vehicle, self.safety,
-                    self.idm, self.finish_brake):
-                self.finish_solves += 1
-                self._finishing = True
-                others = tuple(t for t in obs.targets if t.lane != lane)
-                return lateral_bounds(ey0, s0, vx0, others, self.mpc.N, self.mpc.Ts,
-                                      self.road, self.vehicle, self.safety, self.idm)
-        self._finishing = False
+            if has_lane(self.road, lane):
+                covered, brake = finish_check(s0, vx0, obs.targets, lane,
+                                              self._finish_steps(), self.mpc.Ts,
+                                              self.vehicle, self.safety, self.idm)
+                check = (lane, covered, brake)
+                self._finishing = not covered and not brake > self.finish_brake
+        self._solved = (home, s0, vx0, check)
+        if self._finishing:
+            self.finish_solves += 1
+            others = tuple(t for t in obs.targets if t.lane != lane)
+            return lateral_bounds(ey0, s0, vx0, others, self.mpc.N, self.mpc.Ts, self.road,
+                                  self.vehicle, self.safety, self.idm)
         b = super()._bounds(zeta0, obs)
-        if self._held is not None and self._held[0] != 0.0:
+        if self._held is not None and self._held[2]:
             self.held_solves += 1
             c = lane_centre(self.road, home, s0)  # held: back to the home lane's centre
             if self._held[0] < 0:
@@ -251,7 +265,6 @@ class BranchingMPC(TorqueMPC):
             else:
                 b = dataclasses.replace(b, ey_min=np.maximum(b.ey_min, c))
         return b
-
 
 def rti_branch(steering: SteeringParams = SteeringParams(), identify: bool = False,
                prediction: str = "paper", identification: IdentificationParams | None = None,
